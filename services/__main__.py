@@ -1,0 +1,3 @@
+from ez3d.cli import main
+
+raise SystemExit(main())

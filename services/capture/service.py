@@ -1,0 +1,136 @@
+"""The capture service: reads a stereo source and publishes ``frame.stereo`` on ZeroMQ.
+
+Message: ``[frame.stereo][header][left image][right image]``; header fields beyond the common
+ones: ``frame`` (source frame index), ``missing`` (sides that failed this time), ``calib_id``
+(hash of the rig calibration when the source knows it) and, on the first frames and every
+``CALIB_EVERY`` frames after, ``calib`` (the calibration itself, in the calibration file format),
+so a solver that starts late learns the rig without a side channel. A side that failed is
+published as an empty placeholder buffer and listed in ``missing``.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import signal
+import threading
+import time
+
+import numpy as np
+
+from ez3d.shared import topics as T
+from ez3d.shared.bus import Publisher
+from ez3d.shared.codec import encode_image
+from ez3d.shared.protocol import array_part
+from ez3d.shared.settings import CaptureSettings
+
+from .sources import CameraSource, FileSource, PhotoSource, Source, SourceError
+
+log = logging.getLogger("ez3d.capture")
+CALIB_EVERY = 30
+STATUS_EVERY_S = 1.0
+
+
+def open_source(s: CaptureSettings) -> Source:
+    """The source the settings ask for; SourceError with the reason when it cannot open."""
+    if s.source == "files":
+        if not (s.left and s.right):
+            raise SourceError("--left and --right video files are both needed")
+        return FileSource(s.left, s.right, loop=s.loop)
+    if s.source == "cameras":
+        return CameraSource(tuple(s.cameras), s.width, s.height, s.fps)
+    if s.source == "photo":
+        return PhotoSource(s.photo, s.fps)
+    try:
+        from .performer.source import PerformerSource
+    except ImportError:
+        log.warning("the synthetic performer is not available in this build; using the photo source")
+        return PhotoSource(s.photo, s.fps)
+    return PerformerSource(s)
+
+
+def _calib_payload(source: Source):
+    if source.calibration is None:
+        return None, None
+    d = source.calibration.to_dict()
+    cid = hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
+    return cid, d
+
+
+class CaptureService:
+    def __init__(self, settings: CaptureSettings, source: Source, publisher: Publisher):
+        self.s = settings
+        self.source = source
+        self.pub = publisher
+        self.stop_event = threading.Event()
+        self.calib_id, self.calib = _calib_payload(source)
+        self.published = 0
+        self.late = 0
+
+    def publish(self, frame) -> None:
+        parts, missing = [], []
+        for side, img in (("left", frame.left), ("right", frame.right)):
+            if img is None:
+                missing.append(side)
+                parts.append(array_part(side, np.zeros((0,), np.uint8)))
+            else:
+                parts.append(encode_image(side, img, self.s.encoding, self.s.jpeg_quality))
+        header = {"t_capture": frame.t_capture, "frame": frame.index, "missing": missing}
+        if self.calib_id:
+            header["calib_id"] = self.calib_id
+            if self.published < 3 or self.published % CALIB_EVERY == 0:
+                header["calib"] = self.calib
+        self.pub.publish(T.FRAME_STEREO, header, parts)
+        self.published += 1
+
+    def run(self) -> None:
+        period = 1.0 / self.s.fps
+        next_t = time.monotonic()
+        last_status = 0.0
+        while not self.stop_event.is_set():
+            if not self.source.paced:
+                delay = next_t - time.monotonic()
+                if delay > 0:
+                    self.stop_event.wait(delay)
+                elif delay < -period:
+                    self.late += 1
+                    next_t = time.monotonic()       # fell behind: do not try to catch up in a burst
+                next_t += period
+            try:
+                frame = self.source.read()
+            except Exception as e:   # a source bug must not stop the show: count, log, go on
+                self.source.counters.inc("read_errors")
+                log.exception("source read failed: %s", e)
+                self.stop_event.wait(0.1)
+                continue
+            if frame is None:
+                log.info("input ended after %d pairs", self.published)
+                break
+            self.publish(frame)
+            now = time.monotonic()
+            if now - last_status >= STATUS_EVERY_S:
+                last_status = now
+                self.pub.publish(T.status("capture"), {"t_capture": now, "published": self.published,
+                                                       "late": self.late, **self.source.status()})
+
+    def stop(self, *_):
+        self.stop_event.set()
+
+
+def main(settings: CaptureSettings) -> int:
+    try:
+        source = open_source(settings)
+    except (SourceError, ValueError) as e:
+        log.error("%s", e)
+        return 2
+    pub = Publisher(settings.frames_bind, "capture")
+    svc = CaptureService(settings, source, pub)
+    signal.signal(signal.SIGTERM, svc.stop)
+    signal.signal(signal.SIGINT, svc.stop)
+    log.info("capture: %s source at %.0f fps on %s", source.name, settings.fps, settings.frames_bind)
+    try:
+        svc.run()
+    finally:
+        source.close()
+        pub.close()
+    return 0

@@ -1,0 +1,64 @@
+"""Blendshape names: ARKit's 52 (the vocabulary of the whole product), the thesis' poses,
+and the alias table that matches a rig's spelling (``eyeBlink_L``, ``EyeBlinkLeft``, ...) to it.
+
+Names are matched by meaning, never by position.
+"""
+from __future__ import annotations
+
+import re
+
+ARKIT_52 = (
+    "browDownLeft", "browDownRight", "browInnerUp", "browOuterUpLeft", "browOuterUpRight",
+    "cheekPuff", "cheekSquintLeft", "cheekSquintRight", "eyeBlinkLeft", "eyeBlinkRight",
+    "eyeLookDownLeft", "eyeLookDownRight", "eyeLookInLeft", "eyeLookInRight", "eyeLookOutLeft",
+    "eyeLookOutRight", "eyeLookUpLeft", "eyeLookUpRight", "eyeSquintLeft", "eyeSquintRight",
+    "eyeWideLeft", "eyeWideRight", "jawForward", "jawLeft", "jawOpen", "jawRight", "mouthClose",
+    "mouthDimpleLeft", "mouthDimpleRight", "mouthFrownLeft", "mouthFrownRight", "mouthFunnel",
+    "mouthLeft", "mouthLowerDownLeft", "mouthLowerDownRight", "mouthPressLeft",
+    "mouthPressRight", "mouthPucker", "mouthRight", "mouthRollLower", "mouthRollUpper",
+    "mouthShrugLower", "mouthShrugUpper", "mouthSmileLeft", "mouthSmileRight",
+    "mouthStretchLeft", "mouthStretchRight", "mouthUpperUpLeft", "mouthUpperUpRight",
+    "noseSneerLeft", "noseSneerRight", "tongueOut",
+)
+ARKIT_SET = frozenset(ARKIT_52)
+
+# The thesis' six driven poses (Table 3.1) in ARKit names. "Left" is the performer's left.
+THESIS_POSES = {
+    "smile": ("mouthSmileLeft", "mouthSmileRight"),
+    "left_brow": ("browOuterUpLeft",),
+    "right_brow": ("browOuterUpRight",),
+    "left_eye": ("eyeBlinkLeft",),
+    "right_eye": ("eyeBlinkRight",),
+    "open_mouth": ("jawOpen",),
+}
+THESIS_SHAPES = tuple(n for names in THESIS_POSES.values() for n in names)
+
+_LOWER = {n.lower(): n for n in ARKIT_52}
+
+
+def canonical(name: str) -> str | None:
+    """The ARKit name a rig's shape name means, or None if it is not an ARKit shape.
+
+    Accepts e.g. ``eyeBlinkLeft``, ``EyeBlinkLeft``, ``eyeBlink_L``, ``eye_blink_left``,
+    ``blendShape1.eyeBlinkLeft`` and ``ARKit_eyeBlinkLeft``.
+    """
+    base = name.rsplit(".", 1)[-1].strip()
+    base = re.sub(r"^(arkit|bs|blendshape)[_\- ]?", "", base, flags=re.I)
+    key = lambda s: re.sub(r"[_\- ]", "", s).lower()
+    m = re.match(r"^(.+?)[_\- ]([LR])$", base, flags=re.I)       # eyeBlink_L
+    if m:
+        sided = _LOWER.get(key(m.group(1) + ("Left" if m.group(2) in "lL" else "Right")))
+        # a rig may split an unsided ARKit shape in halves (browInnerUp_L, cheekPuff_R)
+        return sided or _LOWER.get(key(m.group(1)))
+    return _LOWER.get(key(base))
+
+
+def alias_map(rig_names) -> dict[str, list[str]]:
+    """``{ARKit name: [rig names]}`` for every rig shape that means an ARKit shape (a rig that
+    splits a shape in halves maps both halves to it)."""
+    out: dict[str, list[str]] = {}
+    for n in rig_names:
+        c = canonical(n)
+        if c is not None:
+            out.setdefault(c, []).append(n)
+    return out
