@@ -1,11 +1,15 @@
 """Shared fixtures: free ports, the reference data folder, a running show on private ports."""
 from __future__ import annotations
 
+import contextlib
+import json
 import os
+import signal
 import socket
 import subprocess
 import sys
 import time
+import urllib.request
 from pathlib import Path
 
 import pytest
@@ -70,3 +74,50 @@ def ez3d_cmd(*args: str) -> list[str]:
 def artifacts() -> Path:
     ARTIFACTS.mkdir(exist_ok=True)
     return ARTIFACTS
+
+
+def port_open(port: int, host: str = "127.0.0.1") -> bool:
+    with socket.socket() as s:
+        s.settimeout(0.2)
+        return s.connect_ex((host, port)) == 0
+
+
+def http_json(url: str, timeout: float = 2.0):
+    """GET ``url`` as JSON, or None when it does not answer."""
+    try:
+        with urllib.request.urlopen(url, timeout=timeout) as r:
+            return json.loads(r.read())
+    except (OSError, ValueError):
+        return None
+
+
+@contextlib.contextmanager
+def running(args, log_path: Path, wait_ports=(), env=None, timeout: float = 90):
+    """Run ``ez3d ARGS`` in its own process group until the block ends (SIGINT, then SIGKILL)."""
+    log = open(log_path, "w")
+    proc = subprocess.Popen(ez3d_cmd(*args), stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                            env={**os.environ, **(env or {})})
+    try:
+        if wait_ports:
+            wait_for(lambda: all(port_open(p) for p in wait_ports) or proc.poll() is not None, timeout, 0.3,
+                     f"ports {list(wait_ports)} of `ez3d {' '.join(args)}`")
+            if proc.poll() is not None:
+                pytest.fail(f"`ez3d {' '.join(args)}` exited ({proc.returncode}): {log_path.read_text()[-800:]}")
+        yield proc
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(15)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(5)
+        log.close()
+
+
+@pytest.fixture
+def show(ports, tmp_path):
+    """``ez3d up`` on private ports; yields (process, ports) once web and solver listen."""
+    with running(["up"], tmp_path / "show.log", (ports["web_port"], ports["rest_port"]),
+                 env={"EZ3D_DATA_DIR": str(tmp_path / "data")}) as proc:
+        yield proc, ports

@@ -4,30 +4,14 @@ import asyncio
 import json
 import os
 import signal
-import socket
-import subprocess
 import time
 import urllib.request
 
 import pytest
 
-from ..conftest import ez3d_cmd, needs_model, wait_for
+from ..conftest import http_json, needs_model, port_open, wait_for
 
 pytestmark = [pytest.mark.integration, needs_model]
-
-
-def port_open(port):
-    with socket.socket() as s:
-        s.settimeout(0.2)
-        return s.connect_ex(("127.0.0.1", port)) == 0
-
-
-def http_json(url):
-    try:
-        with urllib.request.urlopen(url, timeout=2) as r:
-            return json.loads(r.read())
-    except OSError:
-        return None
 
 
 async def collect(url, seconds):
@@ -42,25 +26,6 @@ async def collect(url, seconds):
                 continue
             out.append((time.monotonic(), json.loads(raw)))
     return out
-
-
-@pytest.fixture
-def show(ports, tmp_path):
-    log = open(tmp_path / "show.log", "w")
-    proc = subprocess.Popen(ez3d_cmd("up"), stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-                            env={**os.environ, "EZ3D_DATA_DIR": str(tmp_path / "data")})
-    try:
-        wait_for(lambda: port_open(ports["web_port"]) and port_open(ports["rest_port"]), 90, 0.3,
-                 "the show's ports")
-        yield proc, ports
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(15)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-        log.close()
 
 
 def test_weights_reach_the_audience_socket_and_ctrl_c_frees_every_port(show):
