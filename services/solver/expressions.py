@@ -1,11 +1,26 @@
-"""Expression weights from metric distances: the thesis' distance-ratio rules (Table 3.1,
-eq. 3.2–3.4), in the ARKit vocabulary.
+"""Expression weights from metric geometry: the thesis' distance-ratio rules (Table 3.1,
+eq. 3.2–3.4) in the ARKit vocabulary, extended with rules for the poses the thesis' artist made
+but never drove (mouth press, cheek puff, angry brows, flared nose, jaw and mouth sideways,
+pucker/funnel, eye gaze from the iris points, ...).
 
-For a pose with landmark pair (i, j): d = |p_i − p_j| (cm, 3D), and with the performer's
-calibrated d_min (neutral) and d_max (peak) the weight is ``(d − d_min)/(d_max − d_min)`` clipped
-to 0..1. Poses that shrink (closing an eye) have d_min > d_max and come out right by the same
-formula, which replaces the thesis' separate eq. 3.3 and its absolute value (that made a
-distance below neutral look like an expression). Pure numpy.
+Two layers:
+
+- **Features**: scalars measured on the face in the *head frame* (after the rigid head pose is
+  removed, so turning the head changes nothing): a distance between two point groups (cm), or
+  the signed offset of one group from another along a head axis (cm), or such an offset divided
+  by a reference length (unitless, the iris). Head frame axes (:func:`ez3d.solver.headpose.head_frame`):
+  x towards the performer's left, y down the face, z into the head (away from the cameras).
+- **Rules**: a rule reads one feature and drives one or more ARKit shapes with the thesis' ratio
+  ``w = (f − neutral)/(peak − neutral)`` clipped to 0..1, where ``neutral`` and ``peak`` are the
+  performer's calibrated values of that feature (one row of the calibration table, the thesis'
+  Table 4.5 for its six poses). A rule whose peak lies below its neutral (closing an eye) comes out
+  right by the same formula: this replaces the thesis' separate eq. 3.3 and its absolute value
+  (which made a distance *below* neutral look like an expression). Two rules may share a feature
+  in opposite directions (lid distance: ``left_eye`` closes, ``left_eye_wide`` opens wide).
+
+``mouthClose`` (lips together while the jaw is open) is derived: jaw drop minus lip gap.
+
+Pure numpy: no I/O.
 """
 from __future__ import annotations
 
@@ -13,66 +28,221 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# -- features ---------------------------------------------------------------------------------
+IBUG, MESH = "ibug", "mesh"
+
 
 @dataclass(frozen=True)
-class Rule:
-    """A distance between two groups of iBUG points (each group averaged) driving shapes."""
+class Feature:
+    """A scalar on the head-frame face.
 
-    pose: str
+    ``a``/``b``: point groups (each averaged) in ``space`` (``ibug``: the 68 iBUG points, ``mesh``:
+    the tracker's 478 points). ``axis`` None: the Euclidean distance |a − b|; 0/1/2: the signed
+    offset (a − b) along head x/y/z. ``per``: optional pair of groups whose distance divides the
+    value (makes it unitless, e.g. the iris offset per eye width).
+    """
+
+    name: str
     a: tuple[int, ...]
     b: tuple[int, ...]
+    axis: int | None = None
+    space: str = IBUG
+    per: tuple[tuple[int, ...], tuple[int, ...]] | None = None
+    unit: str = "cm"
+
+    def value(self, pts68: np.ndarray, mesh: np.ndarray | None) -> float:
+        p = pts68 if self.space == IBUG else mesh
+        if p is None:
+            return float("nan")
+        d = p[list(self.a)].mean(axis=0) - p[list(self.b)].mean(axis=0)
+        v = float(np.linalg.norm(d)) if self.axis is None else float(d[self.axis])
+        if self.per is not None:
+            ref = float(np.linalg.norm(p[list(self.per[0])].mean(axis=0) - p[list(self.per[1])].mean(axis=0)))
+            v = v / ref if ref > 1e-6 else float("nan")
+        return v
+
+
+# Midline of the face: the nose bridge (iBUG 27–30), where sideways offsets are measured from.
+_MID = (27, 28, 29, 30)
+# Iris centres in the tracker's mesh (468: the performer's right iris, 473: the left one) and the
+# eye corners they are measured against.
+_IRIS_R, _IRIS_L = (468,), (473,)
+_EYE_R, _EYE_L = (33, 133), (362, 263)
+
+FEATURES: dict[str, Feature] = {f.name: f for f in (
+    # the thesis' six (Table 3.1; eyes: mean of both lid pairs, steadier than one)
+    Feature("lip_width", (54,), (48,)),
+    Feature("lip_gap", (62,), (66,)),
+    Feature("brow_left", (24,), (42,)),
+    Feature("brow_right", (19,), (39,)),
+    Feature("lid_left", (43, 44), (47, 46)),
+    Feature("lid_right", (37, 38), (41, 40)),
+    # new ones
+    Feature("corner_left", (54,), (45,)),            # mouth corner ↔ outer eye corner: smiling shortens it
+    Feature("corner_right", (48,), (36,)),
+    Feature("corner_drop_left", (54,), (62, 66), axis=1),   # corner below the lips' centre: frown
+    Feature("corner_drop_right", (48,), (62, 66), axis=1),
+    Feature("brow_inner", (21, 22), (39, 42)),      # inner brows ↔ inner eye corners
+    Feature("brow_inner_left", (22,), (42,)),
+    Feature("brow_inner_right", (21,), (39,)),
+    Feature("jaw_drop", (8,), (33,)),               # chin ↔ nose base: the jaw, whatever the lips do
+    Feature("lip_thick_left", (52, 65), (63, 56)),  # upper + lower lip thickness, left half
+    Feature("lip_thick_right", (50, 67), (61, 58)),
+    Feature("cheek_width", (425,), (205,), space=MESH),
+    Feature("cheek_forward", (205, 425), (1, 4, 168, 6), axis=2, space=MESH),
+    Feature("sneer_left", (35,), (42,)),            # nostril wing ↔ inner eye corner
+    Feature("sneer_right", (31,), (39,)),
+    Feature("upper_lip_left", (52,), (35,)),        # upper lip ↔ nostril: raising the lip shortens it
+    Feature("upper_lip_right", (50,), (31,)),
+    Feature("jaw_side", (8,), _MID, axis=0),        # chin sideways (+: performer's left)
+    Feature("jaw_forward", (8,), _MID, axis=2),     # chin forwards (−: towards the cameras)
+    Feature("mouth_side", (48, 54), _MID, axis=0),  # mouth sideways
+    Feature("lip_forward", (51, 57, 62, 66), _MID, axis=2),   # lips forwards (pucker/funnel)
+    Feature("lower_lid_left", (46, 47), (42, 45), axis=1),    # lower lid above the corners: squint
+    Feature("lower_lid_right", (40, 41), (36, 39), axis=1),
+    Feature("gaze_left_x", _IRIS_L, _EYE_L, axis=0, space=MESH, per=(_EYE_L[:1], _EYE_L[1:]), unit="eye widths"),
+    Feature("gaze_left_y", _IRIS_L, _EYE_L, axis=1, space=MESH, per=(_EYE_L[:1], _EYE_L[1:]), unit="eye widths"),
+    Feature("gaze_right_x", _IRIS_R, _EYE_R, axis=0, space=MESH, per=(_EYE_R[:1], _EYE_R[1:]), unit="eye widths"),
+    Feature("gaze_right_y", _IRIS_R, _EYE_R, axis=1, space=MESH, per=(_EYE_R[:1], _EYE_R[1:]), unit="eye widths"),
+)}
+
+
+def features(pts68: np.ndarray, mesh: np.ndarray | None = None, which=None) -> dict[str, float]:
+    """``{feature: value}`` for head-frame points: ``pts68`` ``(68, 3)`` cm and optionally the
+    tracker's ``mesh`` ``(478, 3)`` cm (features on the mesh are NaN without it)."""
+    feats = FEATURES.values() if which is None else (FEATURES[n] for n in which)
+    return {f.name: f.value(pts68, mesh) for f in feats}
+
+
+# -- rules ------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Rule:
+    """One row of the calibration table: ``feature`` drives ``shapes`` from ``neutral`` to
+    ``peak`` (the defaults here; a performer's calibration replaces them).
+
+    ``rest`` says where the resting face sits in the feature's range, for auto-calibration:
+    ``low`` (the feature only grows: a mouth opens), ``high`` (it only shrinks: an eye closes) or
+    ``mid`` (it moves both ways: the lip width grows in a smile and shrinks in a pucker).
+    ``thesis``: one of Table 3.1's six.
+    """
+
+    name: str
+    feature: str
     shapes: tuple[str, ...]
+    neutral: float
+    peak: float
+    rest: str = "low"
+    thesis: bool = False
 
-    def distance(self, pts68: np.ndarray) -> float:
-        return float(np.linalg.norm(pts68[list(self.a)].mean(axis=0) - pts68[list(self.b)].mean(axis=0)))
+    @property
+    def min_span(self) -> float:
+        """The smallest |peak − neutral| a calibration may set: a quarter of the default span
+        (below it, noise would drive the shape)."""
+        return 0.25 * abs(self.peak - self.neutral)
 
 
-# Table 3.1 in iBUG-68 indices (0-based). Eyes use the mean of both lid pairs (43–47, 44–46),
-# which is steadier than one pair.
-THESIS_RULES: tuple[Rule, ...] = (
-    Rule("smile", (54,), (48,), ("mouthSmileLeft", "mouthSmileRight")),
-    Rule("left_brow", (24,), (42,), ("browOuterUpLeft",)),
-    Rule("right_brow", (19,), (39,), ("browOuterUpRight",)),
-    Rule("left_eye", (43, 44), (47, 46), ("eyeBlinkLeft",)),
-    Rule("right_eye", (37, 38), (41, 40), ("eyeBlinkRight",)),
-    Rule("open_mouth", (62,), (66,), ("jawOpen",)),
+RULES: tuple[Rule, ...] = (
+    # Table 3.1 with Table 4.5's hand-calibrated cm (neutral, peak; the eyes' neutral is open)
+    Rule("smile", "lip_width", ("mouthSmileLeft", "mouthSmileRight"), 5.9, 7.9, "mid", True),
+    Rule("left_brow", "brow_left", ("browOuterUpLeft",), 2.4, 3.7, "mid", True),
+    Rule("right_brow", "brow_right", ("browOuterUpRight",), 2.4, 3.6, "mid", True),
+    Rule("left_eye", "lid_left", ("eyeBlinkLeft",), 0.6, 0.3, "high", True),
+    Rule("right_eye", "lid_right", ("eyeBlinkRight",), 0.6, 0.3, "high", True),
+    Rule("open_mouth", "lip_gap", ("jawOpen",), 0.3, 4.3, "low", True),
+    # new rules (defaults: an average adult face, cm; spans from the poses' typical travel)
+    Rule("smile_left", "corner_left", ("mouthSmileLeft",), 7.2, 6.4, "mid"),
+    Rule("smile_right", "corner_right", ("mouthSmileRight",), 7.2, 6.4, "mid"),
+    Rule("frown_left", "corner_drop_left", ("mouthFrownLeft",), 0.0, 0.4, "mid"),
+    Rule("frown_right", "corner_drop_right", ("mouthFrownRight",), 0.0, 0.4, "mid"),
+    Rule("pucker", "lip_width", ("mouthPucker",), 5.9, 4.4, "mid"),
+    Rule("funnel", "lip_forward", ("mouthFunnel",), -1.0, -1.8, "mid"),
+    Rule("brow_inner_up", "brow_inner", ("browInnerUp",), 2.0, 2.8, "mid"),
+    Rule("brow_down_left", "brow_inner_left", ("browDownLeft",), 2.0, 1.4, "mid"),
+    Rule("brow_down_right", "brow_inner_right", ("browDownRight",), 2.0, 1.4, "mid"),
+    Rule("left_eye_wide", "lid_left", ("eyeWideLeft",), 0.6, 0.9, "high"),
+    Rule("right_eye_wide", "lid_right", ("eyeWideRight",), 0.6, 0.9, "high"),
+    Rule("squint_left", "lower_lid_left", ("eyeSquintLeft", "cheekSquintLeft"), 0.25, 0.0, "mid"),
+    Rule("squint_right", "lower_lid_right", ("eyeSquintRight", "cheekSquintRight"), 0.25, 0.0, "mid"),
+    Rule("jaw_drop", "jaw_drop", (), 6.3, 8.3, "low"),
+    Rule("press_left", "lip_thick_left", ("mouthPressLeft",), 1.6, 1.0, "mid"),
+    Rule("press_right", "lip_thick_right", ("mouthPressRight",), 1.6, 1.0, "mid"),
+    Rule("cheek_puff", "cheek_width", ("cheekPuff",), 9.5, 10.3, "low"),
+    Rule("sneer_left", "sneer_left", ("noseSneerLeft",), 3.6, 3.2, "mid"),
+    Rule("sneer_right", "sneer_right", ("noseSneerRight",), 3.6, 3.2, "mid"),
+    Rule("upper_lip_up_left", "upper_lip_left", ("mouthUpperUpLeft",), 1.6, 1.1, "mid"),
+    Rule("upper_lip_up_right", "upper_lip_right", ("mouthUpperUpRight",), 1.6, 1.1, "mid"),
+    Rule("jaw_left", "jaw_side", ("jawLeft",), 0.0, 1.0, "mid"),
+    Rule("jaw_right", "jaw_side", ("jawRight",), 0.0, -1.0, "mid"),
+    Rule("jaw_forward", "jaw_forward", ("jawForward",), -1.0, -1.6, "mid"),
+    Rule("mouth_left", "mouth_side", ("mouthLeft",), 0.0, 0.8, "mid"),
+    Rule("mouth_right", "mouth_side", ("mouthRight",), 0.0, -0.8, "mid"),
+    # gaze: the iris centre from the middle of its eye, in eye widths (+x: performer's left)
+    Rule("look_out_left", "gaze_left_x", ("eyeLookOutLeft",), 0.0, 0.18, "mid"),
+    Rule("look_in_left", "gaze_left_x", ("eyeLookInLeft",), 0.0, -0.18, "mid"),
+    Rule("look_out_right", "gaze_right_x", ("eyeLookOutRight",), 0.0, -0.18, "mid"),
+    Rule("look_in_right", "gaze_right_x", ("eyeLookInRight",), 0.0, 0.18, "mid"),
+    Rule("look_up_left", "gaze_left_y", ("eyeLookUpLeft",), 0.0, -0.1, "mid"),
+    Rule("look_down_left", "gaze_left_y", ("eyeLookDownLeft",), 0.0, 0.1, "mid"),
+    Rule("look_up_right", "gaze_right_y", ("eyeLookUpRight",), 0.0, -0.1, "mid"),
+    Rule("look_down_right", "gaze_right_y", ("eyeLookDownRight",), 0.0, 0.1, "mid"),
 )
+RULES_BY_NAME: dict[str, Rule] = {r.name: r for r in RULES}
+THESIS_RULES: tuple[Rule, ...] = tuple(r for r in RULES if r.thesis)
 
-# Table 4.5: the thesis' hand-calibrated (d_min, d_max) in cm, as (neutral, peak). For the eyes
-# the neutral (open) distance is the larger one.
-TABLE_4_5: dict[str, tuple[float, float]] = {
-    "smile": (5.9, 7.9),
-    "left_brow": (2.4, 3.7),
-    "right_brow": (2.4, 3.6),
-    "left_eye": (0.6, 0.3),
-    "right_eye": (0.6, 0.3),
-    "open_mouth": (0.3, 4.3),
-}
+# The rule each shape follows in ``ratio`` mode (a shape driven by two rules, like the thesis'
+# two-sided smile and the new sided one, has its default chosen here; see docs/solver.md).
+SHAPE_RULE: dict[str, str] = {}
+for _r in RULES:
+    for _s in _r.shapes:
+        SHAPE_RULE.setdefault(_s, _r.name)
+SHAPE_RULE["mouthSmileLeft"] = "smile_left"
+SHAPE_RULE["mouthSmileRight"] = "smile_right"
+DERIVED_SHAPES = ("mouthClose",)
+RATIO_SHAPES: tuple[str, ...] = tuple(SHAPE_RULE) + DERIVED_SHAPES
 
-
-def distances(pts68: np.ndarray, rules=THESIS_RULES) -> dict[str, float]:
-    """``{pose: cm}`` for 68 points ``(68, 3)`` (head or camera frame: distances are the same)."""
-    return {r.pose: r.distance(pts68) for r in rules}
+# Table 4.5: the thesis' hand-calibrated distances, as (neutral, peak) cm.
+TABLE_4_5: dict[str, tuple[float, float]] = {r.name: (r.neutral, r.peak) for r in THESIS_RULES}
+DEFAULT_TABLE: dict[str, tuple[float, float]] = {r.name: (r.neutral, r.peak) for r in RULES}
 
 
 def ratio(d: float, neutral: float, peak: float) -> float:
-    """0 at the neutral distance, 1 at the peak, linear between, clipped."""
+    """0 at the neutral value, 1 at the peak, linear between, clipped (eq. 3.2/3.3)."""
     span = peak - neutral
     if abs(span) < 1e-9 or not np.isfinite(d):
         return 0.0
     return float(np.clip((d - neutral) / span, 0.0, 1.0))
 
 
+def rule_weights(feats: dict[str, float], table: dict[str, tuple[float, float]], rules=RULES) -> dict[str, float]:
+    """``{rule: weight}`` from features and a ``{rule: (neutral, peak)}`` table (rules missing
+    from the table use their defaults)."""
+    out = {}
+    for r in rules:
+        d = feats.get(r.feature)
+        if d is None:
+            continue
+        n, p = table.get(r.name, (r.neutral, r.peak))
+        out[r.name] = ratio(d, n, p)
+    return out
+
+
+def weights_from_features(feats: dict[str, float], table: dict[str, tuple[float, float]] | None = None,
+                          shape_rule: dict[str, str] | None = None) -> dict[str, float]:
+    """``{ARKit name: weight}`` for every shape the ratio solver drives."""
+    table = DEFAULT_TABLE if table is None else table
+    shape_rule = SHAPE_RULE if shape_rule is None else shape_rule
+    rw = rule_weights(feats, table)
+    out = {s: rw[r] for s, r in shape_rule.items() if r in rw}
+    if "jaw_drop" in rw and "open_mouth" in rw:
+        out["mouthClose"] = float(np.clip(rw["jaw_drop"] - rw["open_mouth"], 0.0, 1.0))
+    return out
+
+
 def weights_from_distances(dist: dict[str, float], table: dict[str, tuple[float, float]] = TABLE_4_5,
                            rules=THESIS_RULES) -> dict[str, float]:
-    """``{ARKit name: weight}`` from pose distances and a ``{pose: (neutral, peak)}`` table."""
-    out: dict[str, float] = {}
-    for r in rules:
-        if r.pose in dist and r.pose in table:
-            w = ratio(dist[r.pose], *table[r.pose])
-            for s in r.shapes:
-                out[s] = w
-    return out
+    """The thesis' six rules alone: ``{ARKit name: weight}``."""
+    rw = rule_weights(dist, table, rules)
+    return {s: rw[r.name] for r in rules if r.name in rw for s in r.shapes}
 
 
 def neutral_weight(weights: dict[str, float]) -> float:

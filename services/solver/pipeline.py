@@ -1,12 +1,22 @@
 """The solver's per-frame pipeline, free of I/O: two images in, weights and head pose out.
 
 Stages (each timed, in ms, in :attr:`FrameResult.timings`): ``track`` (both views at once, on two
-threads: MediaPipe releases the GIL), ``map68``, ``triangulate``, ``pose``, ``solve``, ``filter``.
+threads: MediaPipe releases the GIL; ``track_left``/``track_right`` each tracker's own time),
+``map68``, ``triangulate``, ``pose``, ``solve`` (features, both solvers), ``filter``.
+
+Per frame, after the head pose: the features of the rules (:mod:`.expressions`) on the
+head-frame face, the tracker scores of both views fused (:mod:`.learned`), then every ARKit shape
+from the solver its mode names (:mod:`.modes`), calibrated with the active expression
+calibration (a performer profile's, or the running auto-calibration's), then the filter bank.
 
 A frame's failure is a value: ``ok=False`` with a ``reason``; the weights then hold their last
 value and ease to neutral once the face has been gone ``neutral_after_s``. When only one camera
-sees the face the frame is solved from that view alone (``mono=True``): its 2D mesh is lifted to
-metric 3D by a similarity fit to the last stereo shape.
+sees the face the frame is solved from that view alone (``mono=True``): :func:`mono_lift` poses
+the last stereo shape on the view's rigid points (PnP) and puts every point on its pixel's ray.
+A tracker's re-initialisation (``TrackResult.reinit``) resets the filters.
+
+Offline (two passes): :meth:`StereoPipeline.resolve` re-solves stored results with another
+calibration, e.g. one from :func:`ez3d.solver.exprcalib.calibrate_offline`.
 """
 from __future__ import annotations
 
@@ -17,14 +27,21 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ez3d.shared.calibfile import StereoCalibration
+from ez3d.shared.names import ARKIT_52
 
-from . import expressions, headpose, landmarks68, triangulation
+from . import expressions, headpose, landmarks68, learned, triangulation
+from .exprcalib import AutoCalibrator, ExpressionCalibration
 from .filters import FilterBank
+from .modes import SolverModes
 from .tracking import TrackResult
 
 
 @dataclass
 class FrameResult:
+    """One solved frame. ``distances``: the rules' features (cm, or unitless for gaze);
+    ``scores``: the tracker's scores fused over both views (raw, before normalisation);
+    ``raw_weights``: every ARKit shape before filtering; ``weights``: after."""
+
     ok: bool
     t_capture: float
     reason: str = ""
@@ -38,20 +55,27 @@ class FrameResult:
     distances: dict[str, float] = field(default_factory=dict)
     raw_weights: dict[str, float] = field(default_factory=dict)
     weights: dict[str, float] = field(default_factory=dict)
-    scores: dict[str, float] = field(default_factory=dict)       # the tracker's own, fused
+    scores: dict[str, float] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+    reinit: bool = False                       # a tracker re-initialised: filters were reset
+    views: tuple[dict, dict] = ({}, {})        # per view: yaw_deg, frontal, parts of the quality
 
 
-def _similarity(src: np.ndarray, dst: np.ndarray):
-    """Umeyama similarity (s, R, t) with dst ≈ s R src + t."""
-    cs, cd = src.mean(0), dst.mean(0)
-    a, b = src - cs, dst - cd
-    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
-    d = np.sign(np.linalg.det(U @ Vt))
-    D = np.diag([1.0, 1.0, d])
-    R = U @ D @ Vt
-    s = np.trace(np.diag(S) @ D) / (a ** 2).sum(1).mean()
-    return s, R, cd - s * R @ cs
+def solve_weights(feats: dict[str, float], scores: dict[str, float], calibration: ExpressionCalibration,
+                  modes: SolverModes) -> dict[str, float]:
+    """Every ARKit shape's weight (0..1) from features and fused scores, each shape by its mode."""
+    ratio = expressions.weights_from_features(feats, calibration.ratio_table()) if feats else {}
+    norm = learned.normalise(scores, calibration.learned_table()) if scores else {}
+    out = {}
+    for name in ARKIT_52:
+        m = modes.mode[name]
+        if m == "ratio":
+            out[name] = ratio.get(name, 0.0)
+        elif m == "learned":
+            out[name] = norm.get(name, 0.0)
+        else:
+            out[name] = 0.0
+    return out
 
 
 class StereoPipeline:
@@ -61,22 +85,30 @@ class StereoPipeline:
         Objects with ``predict(image, t) -> TrackResult`` (one per camera, own state).
     calib : StereoCalibration
     bank : FilterBank
-    table : {pose: (neutral_cm, peak_cm)}
-        Expression calibration (default: the thesis' Table 4.5).
+    calibration : ExpressionCalibration
+        The performer's expression calibration (default: the built-in table, Table 4.5 for the
+        thesis' six rules).
+    modes : SolverModes
+    auto : bool
+        Run the auto-calibration and use it instead of ``calibration``.
     """
 
     def __init__(self, trackers, calib: StereoCalibration, bank: FilterBank | None = None,
-                 table: dict[str, tuple[float, float]] | None = None, max_reprojection_px: float = 6.0,
-                 neutral_after_s: float = 1.5, ease_s: float = 0.5):
+                 calibration: ExpressionCalibration | None = None, modes: SolverModes | None = None,
+                 auto: bool = False, max_reprojection_px: float = 6.0, neutral_after_s: float = 1.5,
+                 ease_s: float = 0.5):
         self.trackers = trackers
         self.calib = calib
         self.bank = bank or FilterBank()
-        self.table = dict(table or expressions.TABLE_4_5)
+        self.calibration = calibration or ExpressionCalibration()
+        self.modes = modes or SolverModes()
+        self.auto = AutoCalibrator(self.calibration) if auto else None
         self.max_reprojection_px = max_reprojection_px
         self.neutral_after_s = neutral_after_s
         self.ease_s = ease_s
         self.reference68: np.ndarray | None = None     # neutral shape in the head frame
         self._last_points68: np.ndarray | None = None
+        self._model_mesh: np.ndarray | None = None      # last stereo mesh, head frame (mono lift)
         self._last_weights: dict[str, float] = {}
         self._last_pose = headpose.IDENTITY
         self._last_ok_t: float | None = None
@@ -89,30 +121,51 @@ class StereoPipeline:
         self.calib = calib
         self.reference68 = None
 
+    def set_expression_calibration(self, cal: ExpressionCalibration, auto: bool = False) -> None:
+        """Use ``cal`` from the next frame on; ``auto`` starts a fresh auto-calibration from it."""
+        self.calibration = cal
+        self.auto = AutoCalibrator(cal) if auto else None
+
+    def active_calibration(self) -> ExpressionCalibration:
+        return self.auto.calibration() if self.auto is not None else self.calibration
+
     def set_neutral(self, points68: np.ndarray) -> None:
         """Use ``points68`` (camera frame) as the performer's neutral shape for head pose."""
         self.reference68 = headpose.head_frame(points68)
 
     # -- stages --------------------------------------------------------------------------
-    def track(self, left: np.ndarray | None, right: np.ndarray | None, t: float) -> tuple[TrackResult, TrackResult]:
+    @staticmethod
+    def _timed(tracker, image, t):
+        t0 = time.perf_counter()
+        r = tracker.predict(image, t)
+        return r, (time.perf_counter() - t0) * 1000
+
+    def track(self, left: np.ndarray | None, right: np.ndarray | None, t: float,
+              tm: dict[str, float] | None = None) -> tuple[TrackResult, TrackResult]:
         """Both views at once (left on the pool thread); a missing image is a lost view."""
-        missing = TrackResult(False, reason="no image")
-        fut = self._pool.submit(self.trackers[0].predict, left, t) if left is not None else None
-        r = self.trackers[1].predict(right, t) if right is not None else missing
-        return (fut.result() if fut else missing), r
+        missing = (TrackResult(False, reason="no image"), 0.0)
+        fut = self._pool.submit(self._timed, self.trackers[0], left, t) if left is not None else None
+        rr = self._timed(self.trackers[1], right, t) if right is not None else missing
+        rl = fut.result() if fut else missing
+        if tm is not None:
+            tm["track_left"], tm["track_right"] = rl[1], rr[1]
+        return rl[0], rr[0]
 
     def process(self, left: np.ndarray | None, right: np.ndarray | None, t: float) -> FrameResult:
         tm: dict[str, float] = {}
         t0 = time.perf_counter()
-        rl, rr = self.track(left, right, t)
-        t1 = time.perf_counter()
-        tm["track"] = (t1 - t0) * 1000
+        rl, rr = self.track(left, right, t, tm)
+        tm["track"] = (time.perf_counter() - t0) * 1000
         return self.solve_tracked(rl, rr, t, tm)
 
     def solve_tracked(self, rl: TrackResult, rr: TrackResult, t: float, tm: dict[str, float] | None = None) -> FrameResult:
         """Everything after tracking, for two :class:`TrackResult` values of one moment."""
         tm = {} if tm is None else tm
-        res = FrameResult(False, t, quality=(rl.quality, rr.quality), timings=tm)
+        res = FrameResult(False, t, quality=(rl.quality, rr.quality), timings=tm,
+                          views=tuple(_view(r) for r in (rl, rr)))
+        if rl.reinit or rr.reinit:
+            self.bank.reset()
+            res.reinit = True
         t1 = time.perf_counter()
         l68 = landmarks68.to68(rl.xy) if rl.ok else None
         r68 = landmarks68.to68(rr.xy) if rr.ok else None
@@ -126,18 +179,23 @@ class StereoPipeline:
             res.reprojection_px = float(np.sqrt(np.mean(tri.error_px[len(rl.xy):] ** 2)))
             if not np.isfinite(res.reprojection_px) or res.reprojection_px > self.max_reprojection_px:
                 res.reason = f"inconsistent pair: reprojection {res.reprojection_px:.1f} px"
+                tm["triangulate"] = (time.perf_counter() - t2) * 1000
                 return self._hold(res, t)
             if np.median(pts68[:, 2]) <= 0:
                 res.reason = "face behind the cameras (wrong calibration?)"
+                tm["triangulate"] = (time.perf_counter() - t2) * 1000
                 return self._hold(res, t)
             res.mesh3d, res.points68 = mesh3d, pts68
             self._last_points68 = pts68
-        elif (rl.ok or rr.ok) and self._last_points68 is not None:
-            view = rl if rl.ok else rr
-            v68 = l68 if rl.ok else r68
-            s, R, tt = _similarity(v68[list(landmarks68.STABLE)].astype(float), self._last_points68[list(landmarks68.STABLE)])
-            res.points68 = (s * v68.astype(float) @ R.T) + tt
-            res.mesh3d = (s * view.mesh.astype(float) @ R.T) + tt
+        elif (rl.ok or rr.ok) and self._model_mesh is not None:
+            view, side = (rl, "left") if rl.ok else (rr, "right")
+            mesh3d = mono_lift(view.xy, self.calib, side, self._model_mesh)
+            if mesh3d is None:
+                res.reason = "one view only and it does not fit the last stereo shape"
+                tm["triangulate"] = (time.perf_counter() - t2) * 1000
+                return self._hold(res, t)
+            res.mesh3d = mesh3d
+            res.points68 = landmarks68.MAPPING.astype(float) @ mesh3d
             res.mono = True
         else:
             res.reason = "no face" if not (rl.ok or rr.ok) else "one view only and no stereo shape yet"
@@ -149,13 +207,18 @@ class StereoPipeline:
         if self.reference68 is None:
             self.set_neutral(res.points68)
         res.pose = headpose.solve_pose(self.reference68, res.points68)
+        if not res.mono:
+            self._model_mesh = res.pose.to_head(res.mesh3d)        # the face's last stereo shape
         tm["pose"] = (time.perf_counter() - t3) * 1000
 
         t4 = time.perf_counter()
         head = res.pose.to_head(res.points68)
-        res.distances = expressions.distances(head)
-        res.raw_weights = expressions.weights_from_distances(res.distances, self.table)
-        res.scores = _fuse_scores(rl, rr)
+        head_mesh = res.pose.to_head(res.mesh3d)
+        res.distances = expressions.features(head, head_mesh)
+        res.scores = learned.fuse((r.scores, r.quality, r.frontal, r.yaw_deg) for r in (rl, rr) if r.ok)
+        if self.auto is not None and not res.mono:
+            self.auto.update(t, res.distances, res.scores)
+        res.raw_weights = solve_weights(res.distances, res.scores, self.active_calibration(), self.modes)
         tm["solve"] = (time.perf_counter() - t4) * 1000
 
         t5 = time.perf_counter()
@@ -169,18 +232,64 @@ class StereoPipeline:
         """Keep the last pose and weights; ease them to neutral once the face is gone long enough."""
         res.pose = self._last_pose
         gone = 0.0 if self._last_ok_t is None else t - self._last_ok_t
-        k = 1.0 if gone <= self.neutral_after_s else max(0.0, 1.0 - (gone - self.neutral_after_s) / self.ease_s)
+        k = 1.0 if gone <= self.neutral_after_s else max(0.0, 1.0 - (gone - self.neutral_after_s) / max(self.ease_s, 1e-6))
         res.weights = {n: w * k for n, w in self._last_weights.items()}
+        res.raw_weights = dict(res.weights)
         if k == 0.0:
             self.bank.reset()
         return res
 
+    # -- offline -------------------------------------------------------------------------
+    def resolve(self, results, calibration: ExpressionCalibration | None = None, filtered: bool = False) -> list[FrameResult]:
+        """Solve the weights of stored ``results`` again (in place; returned) from their features
+        and scores, with ``calibration`` (default: the active one) and this pipeline's modes.
+        ``filtered``: run them through a fresh copy of the filter bank in time order (otherwise
+        ``weights`` = ``raw_weights``). Frames that were not ok keep their held weights."""
+        cal = calibration or self.active_calibration()
+        bank = self.bank.fresh() if filtered else None
+        for r in results:
+            if not r.ok:
+                continue
+            r.raw_weights = solve_weights(r.distances, r.scores, cal, self.modes)
+            r.weights = bank(r.raw_weights, r.t_capture) if bank is not None else dict(r.raw_weights)
+        return results
 
-def _fuse_scores(rl: TrackResult, rr: TrackResult) -> dict[str, float]:
-    """The tracker's blendshape scores of both views, weighted by each view's quality."""
-    views = [(r.scores, r.quality) for r in (rl, rr) if r.ok and r.scores]
-    if not views:
-        return {}
-    total = sum(q for _, q in views) or 1.0
-    names = views[0][0].keys()
-    return {n: sum(s.get(n, 0.0) * q for s, q in views) / total for n in names}
+
+# Mesh vertices of the rigid iBUG points: what a single view is posed by.
+_RIGID_MESH = sorted({v for i in landmarks68.STABLE for v in landmarks68.IBUG_FROM_MESH[i]})
+
+
+def mono_lift(xy: np.ndarray, calib: StereoCalibration, side: str, model_mesh: np.ndarray) -> np.ndarray | None:
+    """Metric 3D from one view: ``xy`` ``(478, 2)`` pixels of camera ``side``, and the face's last
+    stereo mesh ``model_mesh`` ``(478, 3)`` cm in the head frame.
+
+    The rigid points give the view's head pose (PnP, perspective); every point then lies on its
+    pixel's ray at the depth the posed model has there. Lateral motion (a smile, an open mouth)
+    is exact; only depth changes of the expression are lost. Returns ``(478, 3)`` cm in the left
+    camera frame, or None when the pose cannot be found.
+    """
+    import cv2
+
+    K, D = (calib.K1, calib.D1) if side == "left" else (calib.K2, calib.D2)
+    idx = _RIGID_MESH
+    ok, rvec, tvec = cv2.solvePnP(model_mesh[idx].astype(np.float64), xy[idx].astype(np.float64), K, D,
+                                  flags=cv2.SOLVEPNP_ITERATIVE)
+    if not ok:
+        return None
+    R = cv2.Rodrigues(rvec)[0]
+    posed = model_mesh @ R.T + tvec.ravel()                 # in this camera's frame
+    z = posed[:, 2]
+    if np.median(z) <= 0:
+        return None
+    rays = triangulation.undistort(xy, K, D)
+    pts = np.c_[rays * z[:, None], z]
+    if side == "right":                                     # x_r = R x_l + T  →  x_l = Rᵀ (x_r − T)
+        pts = (pts - calib.T.ravel()) @ calib.R
+    return pts
+
+
+def _view(r: TrackResult) -> dict:
+    if not r.ok:
+        return {"ok": False, "reason": r.reason, "quality": r.quality}
+    return {"ok": True, "quality": r.quality, "yaw_deg": round(r.yaw_deg, 1), "frontal": round(r.frontal, 3),
+            "parts": r.parts}

@@ -7,20 +7,30 @@ Published on ``tcp://<bind>:5551`` per solved frame, all with the frame's ``t_ca
 - ``pose.head``: ``ok``, ``q`` [x, y, z, w], ``t`` [x, y, z] cm;
 - ``landmarks.3d``: ``ok``, ``mono``, ``reprojection_px``; buffers ``points68`` (68, 3) and
   ``mesh`` (478, 3) float32 cm in the left camera frame (absent when not ok);
-- ``blendshapes``: ``ok``, ``mono``, ``quality`` [left, right] 0..10, ``names`` (ARKit 52),
-  ``head`` {q, t}; buffers ``weights`` and ``raw`` (before filtering) float32 (52,);
+- ``blendshapes``: ``ok``, ``mono``, ``reason``, ``quality`` [left, right] 0..10, ``names``
+  (ARKit 52), ``head`` {q, t}; buffers ``weights`` and ``raw`` (before filtering) float32 (52,);
+- ``preview`` (``preview_hz`` times a second, for the operator console): ``frame``,
+  ``t_capture``, ``size`` [w, h] of the preview images, ``landmarks`` {"left": [[x, y] × 68] in
+  preview pixels or null, "right": ...}, ``ok``, ``quality``; buffers ``left``/``right`` (JPEG;
+  a camera whose image is missing sends no buffer);
 - ``status.solver`` once a second; ``hb.solver`` when idle.
+
+The snapshot (ROUTER :5552, ``op: snapshot``; zguide Clone pattern) answers ``names``,
+``weights``, ``head``, ``frame``, ``seq`` (of the last ``blendshapes`` message: discard updates
+up to it), ``t_capture``, ``ok``, ``calibration`` (the rig), ``expression`` (profile, source).
+
+State the operator changes over REST (filters, solver modes, expression calibration, performer
+profiles, takes) lives here; every change takes the pipeline's lock, so it lands between frames.
 """
 from __future__ import annotations
 
 import logging
-import signal
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from ez3d.shared import calibfile, topics as T
@@ -29,19 +39,24 @@ from ez3d.shared.calibfile import CalibrationError, StereoCalibration
 from ez3d.shared.codec import decode_image
 from ez3d.shared.metrics import Counters, RateMeter, Window
 from ez3d.shared.names import ARKIT_52
-from ez3d.shared.protocol import ProtocolError, array_part
+from ez3d.shared.protocol import ProtocolError, array_part, encoded_part
 from ez3d.shared.settings import SolverSettings
 
-from .filters import FilterBank
+from .exprcalib import DEFAULT_SEQUENCE, ExpressionCalibration, Wizard
+from .filters import FilterBank, FilterSpec
+from .modes import SolverModes
 from .pipeline import FrameResult, StereoPipeline
+from .profiles import ProfileError, ProfileStore
+from .takes import TakeStore
 from .tracking import FaceTracker
 
 log = logging.getLogger("ez3d.solver")
-STAGES = ("decode", "track", "map68", "triangulate", "pose", "solve", "filter", "publish")
+STAGES = ("decode", "track", "track_left", "track_right", "map68", "triangulate", "pose", "solve", "filter",
+          "publish", "preview")
 
 
 class SolverService:
-    """The solver's state and its bus loop (run on a thread; REST reads the state)."""
+    """The solver's state and its bus loop (run on a thread; REST reads and changes the state)."""
 
     def __init__(self, settings: SolverSettings, tracker_factory=None):
         self.s = settings
@@ -51,23 +66,34 @@ class SolverService:
         self.latency_ms = Window()
         self.stage_ms = {k: Window(300) for k in STAGES}
         self.bank = FilterBank()
+        self.modes = SolverModes()
+        self.expression = ExpressionCalibration()
+        self.auto = settings.auto_calibrate
+        self.profile: str | None = None
+        self.profiles = ProfileStore(settings.data_dir / "profiles")
+        self.takes = TakeStore(settings.data_dir / "takes")
+        self.wizard: Wizard | None = None
         self.calib: StereoCalibration | None = None
         self.calib_source = "none"
         self.calib_id: str | None = None
         self.latest: FrameResult | None = None
         self.latest_frame = -1
+        self.latest_seq = -1
         self.started = time.monotonic()
         self.stop_event = threading.Event()
         self.ready = threading.Event()
         self.error: str | None = None
         self._pipeline: StereoPipeline | None = None
+        self._trackers = ()
         self._decode_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="decode")
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
         self._sub: Subscriber | None = None
+        self._last_preview = 0.0
         if settings.calib:
             self.load_calibration(calibfile.load(settings.calib), f"file {settings.calib}")
+        self._restore_profile()
 
-    # -- calibration -------------------------------------------------------------------
+    # -- stereo calibration -------------------------------------------------------------
     def load_calibration(self, calib: StereoCalibration, source: str) -> None:
         """Use ``calib`` from the next frame on (no restart)."""
         with self._lock:
@@ -90,6 +116,154 @@ class SolverService:
             return
         self.calib_id = cid
         self.load_calibration(calib, "capture (synthetic rig)")
+
+    # -- expression calibration, profiles ---------------------------------------------------
+    def _apply_expression(self) -> None:
+        """Hand the current expression calibration, modes and filters to the pipeline."""
+        if self._pipeline is not None:
+            self._pipeline.modes = self.modes
+            self._pipeline.set_expression_calibration(self.expression, auto=self.auto)
+
+    def active_expression(self) -> ExpressionCalibration:
+        with self._lock:
+            return self._pipeline.active_calibration() if self._pipeline is not None else self.expression
+
+    def set_auto(self, enabled: bool) -> None:
+        with self._lock:
+            self.auto = bool(enabled)
+            self._apply_expression()
+
+    def set_expression(self, cal: ExpressionCalibration, auto: bool = False) -> None:
+        with self._lock:
+            self.expression, self.auto = cal, auto
+            self._apply_expression()
+
+    def expression_state(self) -> dict[str, Any]:
+        cal = self.active_expression()
+        return {"profile": self.profile, "source": cal.source, "auto": self.auto, "created": cal.created,
+                "table": cal.rows(), "learned": {k: e.to_dict() for k, e in cal.learned.items()},
+                "wizard": self.wizard_state()}
+
+    def start_wizard(self, profile: str, poses=None, frames: int = 30, settle_s: float = 1.5,
+                     auto_advance: bool = True) -> dict[str, Any]:
+        from .profiles import check_name
+        check_name(profile)
+        with self._lock:
+            if self.wizard is not None and self.wizard.active:
+                raise ValueError("a calibration is in progress: cancel it first")
+            self.wizard = Wizard(self.expression, poses if poses is not None else DEFAULT_SEQUENCE[1:], frames,
+                                 settle_s, auto_advance, profile)
+        return self.wizard_state()
+
+    def wizard_state(self) -> dict[str, Any] | None:
+        w = self.wizard
+        return None if w is None else w.state(time.monotonic())
+
+    def _wizard_feed(self, res: FrameResult) -> None:
+        w = self.wizard
+        if w is None or not w.active or not res.ok or res.mono:
+            return
+        w.feed(res.t_capture, res.distances, res.scores)
+        if w.done:
+            self._finish_wizard(w)
+
+    def _finish_wizard(self, w: Wizard) -> None:
+        self.expression, self.auto = w.result, False
+        self._apply_expression()
+        try:
+            self.save_profile(w.profile, activate=True)
+        except (OSError, ProfileError) as e:
+            w.notes.append(f"could not save profile {w.profile}: {e}")
+            log.error("could not save profile %s: %s", w.profile, e)
+        log.info("expression calibration done: profile %s", w.profile)
+
+    def profile_doc(self) -> dict[str, Any]:
+        custom = [{"name": s.name, "kind": s.kind, "params": s.params} for s in self.bank.specs.values() if not s.builtin]
+        return {"calibration": self.expression.to_dict(), "modes": self.modes.overrides(),
+                "filters": {"default": self.bank.default, "choice": dict(self.bank.choice), "designs": custom}}
+
+    def save_profile(self, name: str, activate: bool = True, doc: dict | None = None) -> dict[str, Any]:
+        with self._lock:
+            saved = self.profiles.save(name, doc if doc is not None else self.profile_doc())
+            if activate:
+                self._activate(name, saved)
+        return saved
+
+    def activate_profile(self, name: str) -> dict[str, Any]:
+        with self._lock:
+            doc = self.profiles.load(name)
+            self._activate(name, doc)
+        return doc
+
+    def _activate(self, name: str, doc: dict[str, Any]) -> None:
+        cal = ExpressionCalibration.from_dict(doc["calibration"], f"profile {name}")
+        bank = FilterBank()
+        for d in doc["filters"].get("designs", []):
+            bank.add(FilterSpec.from_dict(d))
+        f = doc["filters"]
+        if f.get("default") in bank.specs:
+            bank.set_default(f["default"])
+        for shape, spec in (f.get("choice") or {}).items():
+            if spec in bank.specs:
+                bank.select(shape, spec)
+        self.bank = bank
+        self.modes = SolverModes(doc.get("modes") or {})
+        self.expression, self.auto, self.profile = cal, False, name
+        if self._pipeline is not None:
+            self._pipeline.bank = bank
+        self._apply_expression()
+        self.profiles.set_active(name)
+
+    def deactivate_profile(self) -> None:
+        with self._lock:
+            self.profile = None
+            self.profiles.set_active(None)
+            self.expression, self.auto = ExpressionCalibration(), self.s.auto_calibrate
+            self._apply_expression()
+
+    def _restore_profile(self) -> None:
+        name = self.s.profile or self.profiles.active()
+        if not name:
+            return
+        try:
+            self.activate_profile(name)
+            log.info("performer profile %s restored", name)
+        except (OSError, ValueError) as e:
+            log.error("cannot load performer profile %s: %s", name, e)
+            self.error = None
+
+    # -- filters and modes --------------------------------------------------------------
+    def filters_state(self) -> dict[str, Any]:
+        with self._lock:
+            return self.bank.describe(ARKIT_52)
+
+    def select_filter(self, shape: str, name: str) -> str:
+        shape = SolverModes.shape_name(shape)
+        with self._lock:
+            self.bank.select(shape, name)
+        return shape
+
+    def add_filter(self, spec: FilterSpec) -> None:
+        with self._lock:
+            old = self.bank.specs.get(spec.name)
+            if old is not None and old.builtin:
+                raise ValueError(f"{spec.name} is a built-in design")
+            self.bank.add(spec)
+
+    def set_mode(self, shape: str, mode: str) -> str:
+        with self._lock:
+            return self.modes.set(shape, mode)
+
+    # -- takes --------------------------------------------------------------------------
+    def start_take(self, name: str | None) -> dict[str, Any]:
+        with self._lock:
+            w = self.takes.start(name, {"calibration": self.calibration_summary(), "profile": self.profile,
+                                        "expression_source": self.active_expression().source})
+        return w.summary()
+
+    def stop_take(self) -> dict[str, Any]:
+        with self._lock:
+            return self.takes.stop()
 
     # -- the loop ----------------------------------------------------------------------
     def _decode(self, msg) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -126,9 +300,32 @@ class SolverService:
                                      "reprojection_px": _finite(res.reprojection_px)}, parts)
         w = np.array([res.weights.get(n, 0.0) for n in ARKIT_52], np.float32)
         raw = np.array([res.raw_weights.get(n, 0.0) for n in ARKIT_52], np.float32)
-        pub.publish(T.BLENDSHAPES, {**base, "ok": res.ok, "mono": res.mono, "reason": res.reason,
-                                    "quality": [round(q, 2) for q in res.quality], "names": list(ARKIT_52),
-                                    "head": head}, [array_part("weights", w), array_part("raw", raw)])
+        self.latest_seq = pub.publish(T.BLENDSHAPES, {**base, "ok": res.ok, "mono": res.mono, "reason": res.reason,
+                                                      "quality": [round(q, 2) for q in res.quality],
+                                                      "names": list(ARKIT_52), "head": head},
+                                      [array_part("weights", w), array_part("raw", raw)])
+
+    def _publish_preview(self, pub: Publisher, msg, res: FrameResult, images) -> None:
+        width = self.s.preview_width
+        parts, lms, size = [], {}, None
+        for side, img, l2d in zip(("left", "right"), images, res.landmarks2d):
+            if img is None:
+                lms[side] = None
+                continue
+            h, w = img.shape[:2]
+            k = min(1.0, width / w)
+            small = cv2.resize(img, (max(1, round(w * k)), max(1, round(h * k))), interpolation=cv2.INTER_AREA) if k < 1 else img
+            size = [small.shape[1], small.shape[0]]
+            ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(small, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 70])
+            if not ok:
+                lms[side] = None
+                continue
+            parts.append(encoded_part(side, jpg.tobytes(), "jpeg", small.shape))
+            lms[side] = None if l2d is None else [[round(float(x) * k, 1), round(float(y) * k, 1)] for x, y in l2d]
+        if parts:
+            pub.publish(T.PREVIEW, {"t_capture": msg.t_capture, "frame": msg.header.get("frame", msg.seq),
+                                    "size": size, "landmarks": lms, "ok": res.ok, "mono": res.mono,
+                                    "quality": [round(q, 2) for q in res.quality]}, parts)
 
     def step(self, pub: Publisher, msg) -> FrameResult | None:
         """Solve and publish one frame message."""
@@ -147,11 +344,25 @@ class SolverService:
         dec_ms = (time.perf_counter() - t0) * 1000
         with self._lock:
             res = self._pipeline.process(left, right, msg.t_capture)
+            self._wizard_feed(res)
         res.timings["decode"] = dec_ms
         t1 = time.perf_counter()
         self._publish(pub, msg, res)
         res.timings["publish"] = (time.perf_counter() - t1) * 1000
         done = time.monotonic()
+        frame = msg.header.get("frame", msg.seq)
+        take = self.takes.current
+        if take is not None:
+            take.add(res, frame if isinstance(frame, int) else -1)
+        if self.s.preview_hz > 0 and done - self._last_preview >= 1.0 / self.s.preview_hz:
+            self._last_preview = done
+            t2 = time.perf_counter()
+            try:
+                self._publish_preview(pub, msg, res, (left, right))
+            except Exception:                         # a preview must never cost a frame
+                self.counters.inc("errors.preview")
+                log.exception("preview failed")
+            res.timings["preview"] = (time.perf_counter() - t2) * 1000
         for k, v in res.timings.items():
             if k in self.stage_ms:
                 self.stage_ms[k].add(v)
@@ -161,7 +372,9 @@ class SolverService:
         self.counters.inc("ok" if res.ok else "not_ok")
         if res.mono:
             self.counters.inc("mono")
-        self.latest, self.latest_frame = res, msg.header.get("frame", msg.seq)
+        if res.reinit:
+            self.counters.inc("filter_resets")
+        self.latest, self.latest_frame = res, frame
         return res
 
     def run(self) -> None:
@@ -173,6 +386,7 @@ class SolverService:
             log.error("cannot start the trackers: %s", e)
             self.ready.set()
             return
+        self._trackers = (left_tr, right_tr)
         sub = Subscriber(s.frames_connect, [T.FRAME_STEREO], hwm=2)
         pub = Publisher(s.solver_bind, "solver")
         resp = Responder(s.snapshot_bind, {"snapshot": lambda req: self.snapshot()})
@@ -182,8 +396,10 @@ class SolverService:
             self.error = f"snapshot port: {e}"
             log.error("cannot bind %s: %s", s.snapshot_bind, e)
         self._sub = sub
-        self._pipeline = StereoPipeline((left_tr, right_tr), self.calib or calibfile.ideal_rig(), self.bank,
-                                        neutral_after_s=s.neutral_after_s)
+        with self._lock:
+            self._pipeline = StereoPipeline((left_tr, right_tr), self.calib or calibfile.ideal_rig(), self.bank,
+                                            self.expression, self.modes, auto=self.auto,
+                                            neutral_after_s=s.neutral_after_s, ease_s=s.ease_s)
         self.ready.set()
         last_status = 0.0
         try:
@@ -202,6 +418,8 @@ class SolverService:
                     last_status = now
                     pub.publish(T.status("solver"), {"t_capture": now, **self.status()})
         finally:
+            if self.takes.current is not None:
+                self.takes.stop()
             resp.stop()
             sub.close()
             pub.close()
@@ -216,8 +434,9 @@ class SolverService:
         return {"names": list(ARKIT_52),
                 "weights": [float(r.weights.get(n, 0.0)) if r else 0.0 for n in ARKIT_52],
                 "head": r.pose.to_dict() if r else {"q": [0, 0, 0, 1], "t": [0, 0, 0]},
-                "frame": self.latest_frame, "t_capture": r.t_capture if r else None,
-                "ok": bool(r and r.ok), "calibration": self.calibration_summary()}
+                "frame": self.latest_frame, "seq": self.latest_seq, "t_capture": r.t_capture if r else None,
+                "ok": bool(r and r.ok), "mono": bool(r and r.mono), "calibration": self.calibration_summary(),
+                "expression": {"profile": self.profile, "source": self.active_expression().source, "auto": self.auto}}
 
     def calibration_summary(self) -> dict[str, Any]:
         c = self.calib
@@ -230,17 +449,31 @@ class SolverService:
         now = time.monotonic()
         r = self.latest
         sub = self._sub.counters.snapshot() if self._sub else {}
+        counters = self.counters.snapshot()
+        take = self.takes.current
         return {
             "service": "solver", "uptime_s": round(now - self.started, 1), "error": self.error,
             "fps": round(self.rate.rate(now), 2),
             "latency_ms": self.latency_ms.summary(),
             "stages_ms": {k: w.summary()["p50"] for k, w in self.stage_ms.items()},
-            "counters": {**self.counters.snapshot(), **{f"bus.{k}": v for k, v in sub.items()}},
+            "stages": {k: w.summary() for k, w in self.stage_ms.items()},
+            "drops": {"stale": counters.get("stale", 0), "superseded": sub.get("superseded", 0),
+                      "gaps": sub.get("gaps", 0), "errors": counters.get("errors", 0),
+                      "bad_messages": sum(v for k, v in sub.items() if k.startswith("dropped."))
+                      + sum(v for k, v in counters.items() if k.startswith("dropped."))},
+            "counters": {**counters, **{f"bus.{k}": v for k, v in sub.items()}},
             "frames_peer_alive": bool(self._sub and self._sub.peer_alive(now)),
             "tracking": {"ok": bool(r and r.ok), "mono": bool(r and r.mono), "reason": r.reason if r else "no frame yet",
                          "quality": list(r.quality) if r else [0.0, 0.0],
-                         "reprojection_px": _finite(r.reprojection_px) if r else None},
+                         "views": list(r.views) if r else [],
+                         "reprojection_px": _finite(r.reprojection_px) if r else None,
+                         "trackers": {n: t.status() for n, t in zip(("left", "right"), self._trackers)
+                                      if hasattr(t, "status")}},
             "calibration": self.calibration_summary(),
+            "expression": {"profile": self.profile, "source": self.active_expression().source, "auto": self.auto,
+                           "wizard": None if self.wizard is None else {"active": self.wizard.active,
+                                                                      "phase": self.wizard.phase}},
+            "take": take.summary() if take else None,
         }
 
 

@@ -61,3 +61,32 @@ def test_bank_selects_per_weight_and_resets():
         bank.select("jawOpen", "nope")
     with pytest.raises(ValueError):
         FilterSpec("bad", "hamming", {"cutoff": 1.5}).make()
+
+
+def test_designs_from_json_are_validated():
+    s = FilterSpec.from_dict({"name": "fast-fir", "kind": "hamming", "params": {"cutoff": 0.4, "length": 6}})
+    assert len(s.make().taps) == 7 and s.describe()["group_delay"] == 3.0
+    assert FilterSpec.from_dict({"name": "e", "kind": "ema", "params": {"alpha": 0.5}}).describe()["group_delay"] == 1.0
+    for bad in ({"name": "x", "kind": "fir"}, {"name": "x", "kind": "hamming"}, {"name": "../x", "kind": "none"},
+                {"name": "x", "kind": "hamming", "params": {"cutoff": 1.2}},
+                {"name": "x", "kind": "one_euro", "params": {"beta": float("nan")}},
+                {"name": "x", "kind": "ema", "params": {"gain": 1}}, None, [1]):
+        with pytest.raises(ValueError):
+            FilterSpec.from_dict(bad)
+
+
+def test_bank_default_removal_and_fresh_copies():
+    bank = FilterBank(default="none")
+    bank.add(FilterSpec.from_dict({"name": "slow", "kind": "ema", "params": {"alpha": 0.1}}))
+    bank.select("jawOpen", "slow")
+    bank.set_default("hanning")
+    d = bank.describe(["jawOpen", "eyeBlinkLeft"])
+    assert d["per_shape"] == {"jawOpen": {"filter": "slow", "group_delay": 9.0},
+                              "eyeBlinkLeft": {"filter": "hanning", "group_delay": 1.0}}
+    bank({"jawOpen": 1.0})
+    fresh = bank.fresh()
+    assert fresh({"jawOpen": 0.0})["jawOpen"] == 0.0 and bank({"jawOpen": 0.0})["jawOpen"] > 0.8
+    with pytest.raises(ValueError):
+        bank.remove("hanning")
+    bank.remove("slow")
+    assert bank.spec_for("jawOpen").name == "hanning"

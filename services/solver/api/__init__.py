@@ -1,15 +1,24 @@
 """The solver's REST API (FastAPI): one router per concern; ``create_app`` wires them to a
-:class:`~ez3d.solver.service.SolverService` whose bus loop starts in the lifespan."""
+:class:`~ez3d.solver.service.SolverService` whose bus loop starts in the lifespan.
+
+Routers (prefix ``/api``): ``status`` (status, snapshot), ``calibration`` (stereo calibration,
+when present), ``expression`` (expression calibration and its wizard), ``filters``, ``modes``
+(solver mode per shape), ``profiles`` (performer profiles), ``takes``. Every mutating route
+needs the operator token (:func:`._common.operator`); bad bodies get a 4xx with the reason.
+"""
 from __future__ import annotations
 
+import importlib
 import threading
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
 
 from ez3d.shared.settings import SolverSettings
 
-from . import status
+ROUTERS = ("status", "calibration", "expression", "filters", "modes", "profiles", "takes")
 
 
 def create_app(svc, settings: SolverSettings) -> FastAPI:
@@ -24,8 +33,23 @@ def create_app(svc, settings: SolverSettings) -> FastAPI:
             t.join(5)
 
     app = FastAPI(title="EZ3D solver", version="1", lifespan=lifespan,
-                  description="Status, calibration, filters, solver modes, performer profiles and takes.")
+                  description="Status, calibration, filters, solver modes, performer profiles and takes. "
+                              "Mutating routes need `Authorization: Bearer <EZ3D_TOKEN>`.")
     app.state.svc = svc
     app.state.settings = settings
-    app.include_router(status.router)
+    app.state.token = settings.token.get_secret_value() if settings.token else None
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(request: Request, exc: RequestValidationError):
+        return JSONResponse({"detail": [{"loc": list(e.get("loc", ())), "msg": str(e.get("msg", ""))[:200]}
+                                        for e in exc.errors()[:10]]}, status_code=422)
+
+    for name in ROUTERS:
+        try:
+            mod = importlib.import_module(f"{__name__}.{name}")
+        except ModuleNotFoundError as e:
+            if e.name == f"{__name__}.{name}":
+                continue                    # a router another branch has not landed yet
+            raise
+        app.include_router(mod.router)
     return app

@@ -1,0 +1,76 @@
+"""The filter bank over REST (the thesis' sliders, per weight, at run time).
+
+- ``GET /api/filters``: every design (kind, params, coefficients, group delay in frames), the
+  default design and each shape's filter with its group delay;
+- ``POST /api/filters``: add (or replace) a design ``{"name", "kind", "params"}``;
+- ``PUT /api/filters``: ``{"default": design}`` for every shape without a choice of its own;
+- ``PUT /api/filters/{shape}``: ``{"filter": design}`` for one shape (ARKit name or an alias).
+"""
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, HTTPException, Request
+from pydantic import Field, StringConstraints
+
+from ..filters import FilterSpec
+from ..modes import SolverModes
+from ._common import Strict, body, doc, operator
+
+router = APIRouter(prefix="/api/filters", tags=["filters"])
+Design = Annotated[str, StringConstraints(max_length=40)]
+
+
+class Select(Strict):
+    filter: Design
+
+
+class Default(Strict):
+    default: Design
+
+
+class NewDesign(Strict):
+    name: Design
+    kind: Annotated[str, StringConstraints(max_length=20)]
+    params: dict[Annotated[str, StringConstraints(max_length=20)], float] = Field(default_factory=dict, max_length=8)
+
+
+@router.get("")
+def get_filters(request: Request) -> dict:
+    return request.app.state.svc.filters_state()
+
+
+@router.post("", dependencies=[Depends(operator)], openapi_extra=doc(NewDesign), status_code=201)
+async def add_design(request: Request) -> dict:
+    d = await body(request, NewDesign)
+    try:
+        spec = FilterSpec.from_dict(d.model_dump())
+        request.app.state.svc.add_filter(spec)
+    except ValueError as e:
+        raise HTTPException(422, str(e)) from None
+    return spec.describe()
+
+
+@router.put("", dependencies=[Depends(operator)], openapi_extra=doc(Default))
+async def set_default(request: Request) -> dict:
+    d = await body(request, Default)
+    svc = request.app.state.svc
+    if d.default not in svc.bank.specs:
+        raise HTTPException(404, f"no filter design {d.default!r}")
+    with svc._lock:
+        svc.bank.set_default(d.default)
+    return svc.filters_state()
+
+
+@router.put("/{shape}", dependencies=[Depends(operator)], openapi_extra=doc(Select))
+async def select(shape: str, request: Request) -> dict[str, Any]:
+    d = await body(request, Select)
+    svc = request.app.state.svc
+    try:
+        name = SolverModes.shape_name(shape)
+    except KeyError:
+        raise HTTPException(404, f"{shape[:40]!r} is not an ARKit shape (or an alias of one)") from None
+    if d.filter not in svc.bank.specs:
+        raise HTTPException(404, f"no filter design {d.filter!r}")
+    svc.select_filter(name, d.filter)
+    return {"shape": name, "filter": d.filter, "group_delay": svc.bank.group_delay(name)}

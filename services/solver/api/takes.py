@@ -1,0 +1,70 @@
+"""Takes: record the show's weights, head pose and landmarks.
+
+- ``POST /api/takes/start``: ``{"name"}`` (optional; default ``take-<date>-<time>``);
+- ``POST /api/takes/stop``: the take's summary;
+- ``GET /api/takes``: every take (name, bytes, recording);
+- ``GET /api/takes/{name}``: its summary (header, frames, duration); ``?format=jsonl`` the file
+  itself, ``?format=csv`` the CSV export (``&landmarks=true`` adds the 68 points).
+"""
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
+from fastapi.responses import FileResponse, PlainTextResponse
+from pydantic import StringConstraints
+
+from .. import takes as takes_mod
+from ..takes import TakeError
+from ._common import Strict, body, doc, no_body, operator
+
+router = APIRouter(prefix="/api/takes", tags=["takes"])
+
+
+class Start(Strict):
+    name: Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")] | None = None
+
+
+@router.post("/start", dependencies=[Depends(operator)], openapi_extra=doc(Start, required=False), status_code=201)
+async def start(request: Request) -> dict:
+    b = await body(request, Start, required=False)
+    try:
+        return request.app.state.svc.start_take(b.name)
+    except FileExistsError:
+        raise HTTPException(409, f"take {b.name!r} exists") from None
+    except TakeError as e:
+        raise HTTPException(409, str(e)) from None
+
+
+@router.post("/stop", dependencies=[Depends(operator)])
+async def stop(request: Request) -> dict:
+    await no_body(request)
+    try:
+        return request.app.state.svc.stop_take()
+    except TakeError as e:
+        raise HTTPException(409, str(e)) from None
+
+
+@router.get("")
+def list_takes(request: Request) -> list[dict]:
+    return request.app.state.svc.takes.list()
+
+
+@router.get("/{name}", response_model=None)
+def get_take(name: str, request: Request, format: Literal["json", "jsonl", "csv"] = "json",
+             landmarks: bool = Query(False, description="CSV: add the 68 points' columns")):
+    store = request.app.state.svc.takes
+    try:
+        path = store.path(name)
+        if not path.is_file():
+            raise FileNotFoundError(name)
+        if format == "jsonl":
+            return FileResponse(path, media_type="application/x-ndjson", filename=path.name)
+        if format == "csv":
+            return PlainTextResponse(takes_mod.to_csv(takes_mod.read(path), landmarks), media_type="text/csv",
+                                     headers={"Content-Disposition": f'attachment; filename="{path.stem}.csv"'})
+        return store.info(name)
+    except FileNotFoundError:
+        raise HTTPException(404, f"no take {name[:64]!r}") from None
+    except TakeError as e:
+        raise HTTPException(422, str(e)) from None

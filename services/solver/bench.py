@@ -1,0 +1,214 @@
+"""``ez3d bench solver``: the live show's throughput and latency, measured from the outside.
+
+For each capture rate asked for (``--fps 30,60``): start ``ez3d capture`` (the built-in stereo
+source at 640×480 unless told otherwise), ``ez3d solver`` and ``ez3d web`` as real processes on
+private ports, let them warm up, then for ``--seconds`` subscribe to the solver's ``blendshapes``:
+
+- **pairs/s**: stereo pairs solved and published per second;
+- **capture→publish latency**: ``t_pub − t_capture`` of every message (both stamped with the same
+  host's ``time.monotonic()``): from the moment the pair was taken to the moment its weights went
+  out, decoding, tracking, solving and queueing included;
+- **per-stage timings** (p50/p99 ms) from the solver's ``/api/status``: decode, track (both views
+  in parallel; each view's own time too), map68, triangulate, pose, solve, filter, publish;
+- drops: frames the solver never saw (superseded: a newer pair was waiting) or found stale.
+
+The figures depend on the machine and what else runs on it: report them with the command, the
+machine and the date (BENCHMARKS.md).
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--fps", default="30,60", help="capture rates to try, comma-separated (default 30,60)")
+    p.add_argument("--seconds", type=float, default=15.0, help="measuring time per rate (default 15)")
+    p.add_argument("--warmup", type=float, default=4.0, help="seconds to let each run settle first")
+    p.add_argument("--source", default=None, help="capture source (default: the built-in performer/photo)")
+    p.add_argument("--width", type=int, default=640)
+    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--no-web", action="store_true", help="leave the web server out")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--out", help="also write the JSON result to this file")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _get(url: str, timeout: float = 2.0):
+    try:
+        with urllib.request.urlopen(url, timeout=timeout) as r:
+            return json.loads(r.read())
+    except (OSError, ValueError):
+        return None
+
+
+def _pct(xs, q):
+    if not xs:
+        return None
+    xs = sorted(xs)
+    k = (len(xs) - 1) * q / 100.0
+    lo = int(k)
+    hi = min(lo + 1, len(xs) - 1)
+    return round(xs[lo] + (xs[hi] - xs[lo]) * (k - lo), 2)
+
+
+def machine() -> dict:
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "load_avg_1m_before": round(load[0], 2) if load else None}
+
+
+def run_phase(fps: float, seconds: float, warmup: float, source: str | None, size, web: bool, log) -> dict:
+    """Start capture + solver (+ web) at ``fps``; measure; stop them. Returns the phase's figures."""
+    from ez3d.shared import topics as T
+    from ez3d.shared.bus import Subscriber
+
+    ports = {k: _free_port() for k in ("frames_port", "solver_port", "snapshot_port", "rest_port", "web_port")}
+    tmp = Path(tempfile.mkdtemp(prefix="ez3d-bench-"))
+    env = {**os.environ, **{f"EZ3D_{k.upper()}": str(v) for k, v in ports.items()}, "EZ3D_DATA_DIR": str(tmp / "data")}
+    cap = [sys.executable, "-m", "ez3d", "capture", "--fps", str(fps), "--width", str(size[0]), "--height", str(size[1])]
+    if source:
+        cap += ["--source", source]
+    cmds = {"capture": cap, "solver": [sys.executable, "-m", "ez3d", "solver"]}
+    if web:
+        cmds["web"] = [sys.executable, "-m", "ez3d", "web"]
+    procs = {}
+    try:
+        for name, argv in cmds.items():
+            procs[name] = subprocess.Popen(argv, env=env, stdout=open(tmp / f"{name}.log", "w"),
+                                           stderr=subprocess.STDOUT, start_new_session=True)
+        rest = f"http://127.0.0.1:{ports['rest_port']}/api/status"
+        end = time.monotonic() + 120
+        while time.monotonic() < end:
+            st = _get(rest)
+            if st and st.get("counters", {}).get("ok", 0) > 10:
+                break
+            dead = [n for n, p in procs.items() if p.poll() is not None]
+            if dead:
+                raise RuntimeError(f"{dead[0]} exited: " + (tmp / f"{dead[0]}.log").read_text()[-600:])
+            time.sleep(0.5)
+        else:
+            raise RuntimeError("the solver solved nothing in 120 s: " + (tmp / "solver.log").read_text()[-600:])
+        time.sleep(warmup)
+        sub = Subscriber(f"tcp://127.0.0.1:{ports['solver_port']}", [T.BLENDSHAPES], hwm=1000)
+        cap_sub = Subscriber(f"tcp://127.0.0.1:{ports['frames_port']}", [T.status("capture")], hwm=10)
+        before = _get(rest) or {}
+        lat, n, ok, first_cap, last_cap = [], 0, 0, None, None
+        t_end = time.monotonic() + seconds
+        t_start = None
+        while time.monotonic() < t_end:
+            m = sub.recv(100)
+            c = cap_sub.recv(0)
+            if c is not None:
+                first_cap = first_cap or (time.monotonic(), c.header.get("published", 0))
+                last_cap = (time.monotonic(), c.header.get("published", 0))
+            if m is None:
+                continue
+            t_start = t_start or time.monotonic()
+            n += 1
+            ok += bool(m.header.get("ok"))
+            lat.append((m.header["t_pub"] - m.header["t_capture"]) * 1000)
+        span = time.monotonic() - (t_start or time.monotonic())
+        after = _get(rest) or {}
+        sub.close()
+        cap_sub.close()
+        cap_rate = None
+        if first_cap and last_cap and last_cap[0] > first_cap[0]:
+            cap_rate = round((last_cap[1] - first_cap[1]) / (last_cap[0] - first_cap[0]), 2)
+
+        def delta(key):
+            return (after.get("drops", {}).get(key, 0) or 0) - (before.get("drops", {}).get(key, 0) or 0)
+
+        stages = {k: {"p50": v.get("p50"), "p99": v.get("p99")} for k, v in (after.get("stages") or {}).items()}
+        out = {"fps_target": fps, "capture_fps": cap_rate, "pairs_per_s": round(n / span, 2) if span > 0 else 0.0,
+               "published": n, "ok_share": round(ok / n, 3) if n else 0.0,
+               "latency_ms": {"p50": _pct(lat, 50), "p90": _pct(lat, 90), "p99": _pct(lat, 99),
+                              "max": round(max(lat), 2) if lat else None, "n": len(lat)},
+               "stages_ms": stages, "drops": {"superseded": delta("superseded"), "stale": delta("stale"),
+                                              "gaps": delta("gaps")},
+               "slowest_stage": max(((k, v["p50"] or 0) for k, v in stages.items() if k not in ("track", "preview")),
+                                    key=lambda kv: kv[1], default=(None, 0))[0],
+               "source": (after.get("calibration") or {}).get("source")}
+        log(f"  {fps:g} fps asked: {out['pairs_per_s']} pairs/s, latency p50 {out['latency_ms']['p50']} ms "
+            f"p99 {out['latency_ms']['p99']} ms")
+        return out
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, 2)
+                except ProcessLookupError:
+                    pass
+        for p in procs.values():
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, 9)
+
+
+def run(args) -> int:
+    log = (lambda s: print(s, file=sys.stderr, flush=True)) if args.json else (lambda s: print(s, flush=True))
+    try:
+        rates = [float(x) for x in str(args.fps).split(",") if x.strip()]
+    except ValueError:
+        print("--fps takes numbers separated by commas, e.g. 30,60", file=sys.stderr)
+        return 2
+    result = {"bench": "solver", "date": time.strftime("%Y-%m-%d %H:%M"), "machine": machine(),
+              "size": [args.width, args.height], "web": not args.no_web,
+              "command": "ez3d bench solver " + " ".join(sys.argv[3:] if len(sys.argv) > 3 else []), "phases": []}
+    log(f"ez3d bench solver: {args.width}×{args.height}, capture + solver{'' if args.no_web else ' + web'}, "
+        f"{args.seconds:g} s per rate, on {result['machine']['cores']} cores")
+    for fps in rates:
+        try:
+            result["phases"].append(run_phase(fps, args.seconds, args.warmup, args.source,
+                                              (args.width, args.height), not args.no_web, log))
+        except RuntimeError as e:
+            print(f"bench failed at {fps:g} fps: {e}", file=sys.stderr)
+            return 1
+    if args.out:
+        Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(table(result))
+    return 0
+
+
+def table(result: dict) -> str:
+    """The result as a Markdown table (what BENCHMARKS.md shows)."""
+    rows = ["| capture fps | pairs/s | latency p50 ms | p99 ms | superseded | slowest stage |",
+            "|---|---|---|---|---|---|"]
+    for p in result["phases"]:
+        rows.append(f"| {p['fps_target']:g} | {p['pairs_per_s']} | {p['latency_ms']['p50']} | {p['latency_ms']['p99']} "
+                    f"| {p['drops']['superseded']} | {p['slowest_stage']} |")
+    stages = ["decode", "track", "track_left", "track_right", "map68", "triangulate", "pose", "solve", "filter", "publish"]
+    rows += ["", "| stage (ms, p50 / p99) | " + " | ".join(f"{p['fps_target']:g} fps" for p in result["phases"]) + " |",
+             "|---|" + "---|" * len(result["phases"])]
+    for s in stages:
+        cells = []
+        for p in result["phases"]:
+            v = p["stages_ms"].get(s) or {}
+            cells.append(f"{v.get('p50')} / {v.get('p99')}")
+        rows.append(f"| {s} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)

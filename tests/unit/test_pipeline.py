@@ -1,0 +1,120 @@
+"""The stereo pipeline on a synthetic face seen by the ideal rig: exact truth for geometry,
+features, mono fallback, losing the face, filters reset, re-solving offline."""
+import numpy as np
+import pytest
+
+from ez3d.shared.names import ARKIT_52
+from ez3d.solver import expressions as X
+from ez3d.solver.exprcalib import ExpressionCalibration
+from ez3d.solver.filters import FilterBank
+from ez3d.solver.modes import SolverModes
+from ez3d.solver.pipeline import StereoPipeline
+
+from ._synthface import ScriptedTracker, face_mesh, pose_matrix, rig
+
+FACE = face_mesh()
+JAW = [14, 17, 87, 178, 88, 95, 317, 402, 318, 324, 15, 16, 85, 315, 86, 316, 84, 314, 181, 405, 152, 148, 377]
+
+
+def world(t, jaw=lambda t: 0.0, yaw=lambda t: 0.0, dist=60.0):
+    f = FACE.copy()
+    f[JAW, 1] += jaw(t)                       # the lower lip and chin drop
+    return f @ pose_matrix(yaw(t), 5.0).T + np.array([9.0, 0.0, dist])
+
+
+def make(lost_left=lambda t: False, lost_right=lambda t: False, **kw):
+    c = rig()
+    w = kw.pop("w", world)
+    trackers = (ScriptedTracker(c, "left", w, lost_left), ScriptedTracker(c, "right", w, lost_right))
+    modes = SolverModes({"jawOpen": "ratio"})
+    return StereoPipeline(trackers, c, FilterBank(default="none"), modes=modes, **kw)
+
+
+def test_stereo_geometry_is_exact_and_features_do_not_move_with_the_head():
+    p = make(w=lambda t: world(t, yaw=lambda t: 20.0 * np.sin(t)))
+    feats = []
+    for i in range(20):
+        r = p.process(np.zeros((1, 1, 3), np.uint8), np.zeros((1, 1, 3), np.uint8), i / 10)
+        assert r.ok and not r.mono and r.reprojection_px < 1e-6
+        np.testing.assert_allclose(r.mesh3d, world(i / 10, yaw=lambda t: 20.0 * np.sin(t)), atol=1e-4)
+        feats.append(r.distances)
+        assert set(r.raw_weights) == set(ARKIT_52) and all(0.0 <= v <= 1.0 for v in r.raw_weights.values())
+    for k in X.FEATURES:
+        vals = [f[k] for f in feats]
+        assert np.ptp(vals) < 1e-4, f"{k} moves with the head: {np.ptp(vals)}"
+    assert {"track", "track_left", "track_right", "triangulate", "pose", "solve", "filter"} <= set(r.timings)
+
+
+def gap(t):
+    f = world(t, jaw=lambda t: t)
+    return float(np.linalg.norm(f[13] - f[14]))      # iBUG 62 ↔ 66
+
+
+def test_jaw_rule_follows_the_lip_gap_in_cm():
+    p = make(w=lambda t: world(t, jaw=lambda t: t))          # the jaw opens t cm at time t
+    cal = ExpressionCalibration()
+    r0 = p.process(np.zeros((1, 1, 3), np.uint8), np.zeros((1, 1, 3), np.uint8), 0.0)
+    gap0 = r0.distances["lip_gap"]
+    cal.ratio["open_mouth"].neutral, cal.ratio["open_mouth"].peak = gap0, gap0 + 2.0
+    p.set_expression_calibration(cal)
+    for t in (0.5, 1.0, 2.0, 3.0):
+        r = p.process(np.zeros((1, 1, 3), np.uint8), np.zeros((1, 1, 3), np.uint8), t)
+        assert r.distances["lip_gap"] == pytest.approx(gap(t), abs=1e-4)
+        assert r.raw_weights["jawOpen"] == pytest.approx(min(1.0, (gap(t) - gap0) / 2.0), abs=1e-4)
+        assert r.raw_weights["mouthClose"] == pytest.approx(0.0, abs=0.05)
+
+
+def test_one_camera_lost_solves_from_the_other_view_and_both_lost_eases_to_neutral():
+    lost_r = lambda t: 1.0 <= t < 2.0
+    lost_both = lambda t: t >= 3.0
+    p = make(lost_left=lost_both, lost_right=lambda t: lost_r(t) or lost_both(t),
+             w=lambda t: world(t, jaw=lambda t: 1.5, yaw=lambda t: 15.0 if t >= 1 else 0.0),
+             neutral_after_s=0.5, ease_s=0.5)
+    img = np.zeros((1, 1, 3), np.uint8)
+    truth = world(0, jaw=lambda t: 1.5, yaw=lambda t: 15.0)
+    for i in range(10):
+        r = p.process(img, img, i / 10)
+    held = dict(r.weights)
+    assert held["jawOpen"] > 0.2
+    r = p.process(img, img, 1.2)
+    assert r.ok and r.mono
+    np.testing.assert_allclose(r.mesh3d, truth, atol=1e-3)      # the head turned since: PnP + rays
+    assert r.distances["lip_gap"] == pytest.approx(p.process(img, img, 2.5).distances["lip_gap"], rel=0.01)
+    assert p.process(img, img, 2.9).ok
+    # both lost: hold for neutral_after_s, then ease to neutral over ease_s
+    r = p.process(img, img, 3.2)
+    assert not r.ok and r.reason == "no face" and r.weights["jawOpen"] == pytest.approx(held["jawOpen"], abs=0.02)
+    r = p.process(img, img, 3.6)
+    assert r.weights["jawOpen"] == pytest.approx(0.6 * held["jawOpen"], abs=0.02)
+    r = p.process(img, img, 5.0)
+    assert max(r.weights.values()) == 0.0
+    np.testing.assert_allclose(r.pose.R, p._last_pose.R)
+
+
+def test_a_re_initialised_tracker_resets_the_filters():
+    p = make(lost_right=lambda t: 1.0 <= t < 1.1, w=lambda t: world(t, jaw=lambda t: 3.0 if t > 1.05 else 0.0))
+    p.bank = FilterBank(default="hamming-0.1pi")
+    img = np.zeros((1, 1, 3), np.uint8)
+    for i in range(10):
+        p.process(img, img, i / 10)
+    p.process(img, img, 1.05)                          # right lost (mono)
+    r = p.process(img, img, 1.2)                       # right back, re-initialised
+    assert r.reinit
+    # a reset FIR primes its buffer with the new value: no 8-frame lag behind the jump
+    assert r.weights["jawOpen"] == pytest.approx(r.raw_weights["jawOpen"], abs=1e-9)
+
+
+def test_resolve_re_solves_stored_results_with_another_calibration():
+    p = make(w=lambda t: world(t, jaw=lambda t: t))
+    img = np.zeros((1, 1, 3), np.uint8)
+    results = [p.process(img, img, t) for t in np.linspace(0, 2, 21)]
+    gap0 = results[0].distances["lip_gap"]
+    cal = ExpressionCalibration()
+    cal.ratio["open_mouth"].neutral, cal.ratio["open_mouth"].peak = gap0, gap0 + 2.0
+    p.resolve(results, cal)
+    w = [r.weights["jawOpen"] for r in results]
+    want = [min(1.0, (gap(t) - gap0) / 2.0) for t in np.linspace(0, 2, 21)]
+    np.testing.assert_allclose(w, want, atol=1e-4)
+    p.bank = FilterBank(default="hanning")
+    p.resolve(results, cal, filtered=True)
+    assert results[-1].weights["jawOpen"] == pytest.approx(want[-2], abs=1e-3)   # one frame of delay on a ramp
