@@ -30,16 +30,16 @@ def context() -> zmq.Context:
 
 
 def apply_curve(sock: zmq.Socket, curve: dict | None, server: bool) -> None:
-    """Configure CURVE encryption on ``sock`` from ``curve`` (see :mod:`ez3d.shared.keys`)."""
+    """Configure CURVE on ``sock``: ``{"public", "secret"}`` for a server,
+    ``{"public", "secret", "server_public"}`` for a client (see :mod:`ez3d.shared.keys`).
+    A server also needs :func:`ez3d.shared.keys.authenticate` running to check clients."""
     if not curve:
         return
+    sock.curve_secretkey = curve["secret"]
+    sock.curve_publickey = curve["public"]
     if server:
-        sock.curve_secretkey = curve["secret"]
-        sock.curve_publickey = curve["public"]
         sock.curve_server = True
     else:
-        sock.curve_secretkey = curve["secret"]
-        sock.curve_publickey = curve["public"]
         sock.curve_serverkey = curve["server_public"]
 
 
@@ -180,9 +180,10 @@ class Responder:
     """
 
     def __init__(self, endpoint: str, handlers: dict[str, Callable[[dict], dict]], *,
-                 curve: dict | None = None, ctx: zmq.Context | None = None):
+                 curve: dict | None = None, ctx: zmq.Context | None = None, clock=time.monotonic):
         self.endpoint = endpoint
-        self.handlers = {"time": lambda req: {"t": time.monotonic()}, **handlers}
+        self.clock = clock
+        self.handlers = {"time": lambda req: {"t": clock()}, **handlers}
         self._ctx = ctx or context()
         self._curve = curve
         self._stop = threading.Event()
@@ -216,7 +217,7 @@ class Responder:
                     continue
                 frames = sock.recv_multipart()
                 ident, body = frames[0], frames[-1]
-                t_recv = time.monotonic()
+                t_recv = self.clock()
                 try:
                     req = msgpack.unpackb(body[:65536], raw=False) if len(body) <= 65536 else None
                     if not isinstance(req, dict) or req.get("op") not in self.handlers:
@@ -226,7 +227,7 @@ class Responder:
                 except Exception as e:   # a bad request must not stop the side channel
                     self.counters.inc("bad_request")
                     reply = {"error": str(e)[:200]}
-                reply = {**reply, "t_recv": t_recv, "t_send": time.monotonic()}
+                reply = {**reply, "t_recv": t_recv, "t_send": self.clock()}
                 sock.send_multipart([ident, b"", msgpack.packb(reply, use_bin_type=True, default=_default)])
         finally:
             sock.close(0)

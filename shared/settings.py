@@ -34,6 +34,7 @@ class Common(BaseSettings):
     frames_port: int = Field(5550, description="capture PUB: frame.stereo")
     solver_port: int = Field(5551, description="solver PUB: blendshapes, pose.head, landmarks.3d, status")
     snapshot_port: int = Field(5552, description="solver ROUTER: state snapshot and clock")
+    clock_port: int = Field(5553, description="capture ROUTER: the capture host's clock and status")
     rest_port: int = Field(8002, description="solver REST API")
     web_port: int = Field(8080, description="web server: audience page, operator console, /ws")
     token: SecretStr | None = Field(None, description="operator token for mutating REST routes")
@@ -65,6 +66,14 @@ class Common(BaseSettings):
     @property
     def snapshot_connect(self) -> str:
         return f"tcp://{self.solver_host}:{self.snapshot_port}"
+
+    @property
+    def clock_bind(self) -> str:
+        return f"tcp://{self.bind}:{self.clock_port}"
+
+    @property
+    def clock_connect(self) -> str:
+        return f"tcp://{self.capture_host}:{self.clock_port}"
 
     @property
     def rest_url(self) -> str:

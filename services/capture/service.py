@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from ez3d.shared import topics as T
-from ez3d.shared.bus import Publisher
+from ez3d.shared.bus import Publisher, Responder
 from ez3d.shared.codec import encode_image
 from ez3d.shared.protocol import array_part
 from ez3d.shared.settings import CaptureSettings
@@ -110,8 +110,10 @@ class CaptureService:
             now = time.monotonic()
             if now - last_status >= STATUS_EVERY_S:
                 last_status = now
-                self.pub.publish(T.status("capture"), {"t_capture": now, "published": self.published,
-                                                       "late": self.late, **self.source.status()})
+                self.pub.publish(T.status("capture"), {"t_capture": now, **self.status()})
+
+    def status(self) -> dict:
+        return {"service": "capture", "published": self.published, "late": self.late, **self.source.status()}
 
     def stop(self, *_):
         self.stop_event.set()
@@ -125,12 +127,20 @@ def main(settings: CaptureSettings) -> int:
         return 2
     pub = Publisher(settings.frames_bind, "capture")
     svc = CaptureService(settings, source, pub)
+    # the capture host's clock (t_capture is its time.monotonic()) and status, for renderers on
+    # other hosts (clock offset) and health checks (`ez3d ping capture`)
+    clock = Responder(settings.clock_bind, {"status": lambda req: svc.status()})
+    try:
+        clock.start()
+    except Exception as e:
+        log.warning("clock/status port %s unavailable: %s", settings.clock_bind, e)
     signal.signal(signal.SIGTERM, svc.stop)
     signal.signal(signal.SIGINT, svc.stop)
     log.info("capture: %s source at %.0f fps on %s", source.name, settings.fps, settings.frames_bind)
     try:
         svc.run()
     finally:
+        clock.stop()
         source.close()
         pub.close()
     return 0
