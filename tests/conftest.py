@@ -59,7 +59,7 @@ needs_model = pytest.mark.skipif(not have_model(), reason="the tracker's model (
 @pytest.fixture
 def ports(monkeypatch):
     """Private ports for one test's services, exported as EZ3D_* variables."""
-    p = {k: free_port() for k in ("frames_port", "solver_port", "snapshot_port", "rest_port", "web_port")}
+    p = {k: free_port() for k in ("frames_port", "solver_port", "snapshot_port", "clock_port", "rest_port", "web_port")}
     env = {f"EZ3D_{k.upper()}": str(v) for k, v in p.items()}
     for k, v in env.items():
         monkeypatch.setenv(k, v)

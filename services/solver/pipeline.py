@@ -134,9 +134,10 @@ class StereoPipeline:
             self._last_points68 = pts68
         elif (rl.ok or rr.ok) and self._last_points68 is not None:
             view = rl if rl.ok else rr
-            v68 = l68 if rl.ok else r68
-            s, R, tt = _similarity(v68[list(landmarks68.STABLE)].astype(float), self._last_points68[list(landmarks68.STABLE)])
-            res.points68 = (s * v68.astype(float) @ R.T) + tt
+            v68 = landmarks68.to68(view.mesh).astype(float)       # the view's own 3D (px, relative z)
+            stable = list(landmarks68.STABLE)
+            s, R, tt = _similarity(v68[stable], self._last_points68[stable])
+            res.points68 = (s * v68 @ R.T) + tt
             res.mesh3d = (s * view.mesh.astype(float) @ R.T) + tt
             res.mono = True
         else:

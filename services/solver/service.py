@@ -14,6 +14,7 @@ Published on ``tcp://<bind>:5551`` per solved frame, all with the frame's ``t_ca
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import threading
 import time
@@ -231,7 +232,7 @@ class SolverService:
         r = self.latest
         sub = self._sub.counters.snapshot() if self._sub else {}
         return {
-            "service": "solver", "uptime_s": round(now - self.started, 1), "error": self.error,
+            "service": "solver", "pid": os.getpid(), "uptime_s": round(now - self.started, 1), "error": self.error,
             "fps": round(self.rate.rate(now), 2),
             "latency_ms": self.latency_ms.summary(),
             "stages_ms": {k: w.summary()["p50"] for k, w in self.stage_ms.items()},
