@@ -1,8 +1,8 @@
 """``ez3d up``: start the services of one machine as child processes, keep them running, stop
 them all on Ctrl-C.
 
-A child that exits or is killed is restarted with exponential back-off (0.5 s doubling to 10 s,
-reset after it has run for 30 s), and the reason is logged. SIGINT/SIGTERM stop every child
+A child that exits or is killed is restarted at once the first time, then with exponential
+back-off (0.5 s doubling to 10 s; reset after it has run for 30 s), and the reason is logged. SIGINT/SIGTERM stop every child
 (SIGTERM, then SIGKILL after a grace period) so every port is free when ``up`` returns.
 """
 from __future__ import annotations
@@ -33,7 +33,7 @@ class Child:
     argv: list[str]
     proc: subprocess.Popen | None = None
     restarts: int = 0
-    backoff: float = 0.5
+    backoff: float = 0.0
     started: float = 0.0
     next_start: float = 0.0
     history: list[str] = field(default_factory=list)
@@ -75,14 +75,14 @@ class Supervisor:
                         code = c.proc.poll()
                         if code is None:
                             if now - c.started > STABLE_S:
-                                c.backoff = 0.5
+                                c.backoff = 0.0
                             continue
                         reason = describe_exit(code)
                         c.history.append(reason)
                         log.warning("%s %s; restarting in %.1f s", c.name, reason, c.backoff)
                         c.proc = None
                         c.next_start = now + c.backoff
-                        c.backoff = min(c.backoff * 2, 10.0)
+                        c.backoff = min(max(c.backoff * 2, 0.5), 10.0)
                     elif now >= c.next_start:
                         c.restarts += 1
                         c.start(self.env)
