@@ -25,6 +25,7 @@ profiles, takes) lives here; every change takes the pipeline's lock, so it lands
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -452,7 +453,7 @@ class SolverService:
         counters = self.counters.snapshot()
         take = self.takes.current
         return {
-            "service": "solver", "uptime_s": round(now - self.started, 1), "error": self.error,
+            "service": "solver", "pid": os.getpid(), "uptime_s": round(now - self.started, 1), "error": self.error,
             "fps": round(self.rate.rate(now), 2),
             "latency_ms": self.latency_ms.summary(),
             "stages_ms": {k: w.summary()["p50"] for k, w in self.stage_ms.items()},
