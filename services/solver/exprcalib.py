@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Iterable
@@ -498,10 +499,11 @@ def calibrate_offline(results, base: ExpressionCalibration | None = None, rest_s
     top_share : a rule's peak is the median of its largest travels over this share of frames
         (at least 3 frames): robust to a single glitch, yet it finds a pose held briefly.
 
-    Resting frames: starting from the percentile guess of :class:`AutoCalibrator`, each frame's
-    activity is the sum of its rule weights; the ``rest_share`` least active frames give the
-    neutral (median), twice over. A rule whose top travel is below its minimum span (or four
-    times its neutral noise) did not happen in the take and keeps ``base``'s span.
+    Resting frames: the ``rest_share`` least active frames, activity being how far each tracker
+    score is above its quietest (5th percentile, over its own range) plus how far the thesis' six
+    features are from a percentile guess of their rest; they give every neutral (median). A rule
+    whose top travel is below its minimum span (or four times its neutral noise) did not happen
+    in the take and keeps ``base``'s span.
     """
     base = base or ExpressionCalibration()
     res = [r for r in results if _get(r, "ok")]
@@ -512,24 +514,23 @@ def calibrate_offline(results, base: ExpressionCalibration | None = None, rest_s
     names = sorted({r.feature for r in X.RULES})
     F = np.array([[f.get(n, np.nan) for n in names] for f in feats], float)
     col = {n: i for i, n in enumerate(names)}
-    # pass 1: a percentile guess of the neutral, then the least active frames, twice
-    with np.errstate(all="ignore"):
-        neutral = {r.name: float(np.nanpercentile(F[:, col[r.feature]], {"low": 10, "high": 90}.get(r.rest, 50)))
-                   for r in X.RULES}
-    rest_idx = np.arange(len(res))
-    for _ in range(2):
-        act = np.zeros(len(res))
-        for r in X.RULES:
+    # pass 1: the resting frames are the least active ones. Activity: how far the tracker's
+    # scores are above their quietest (each over its own range), plus how far the thesis' six
+    # features are from a percentile guess of their rest (each over its default span)
+    S = np.array([[sc.get(n, np.nan) for n in SCORED] for sc in scores], float)
+    act = np.zeros(len(res))
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)          # columns a tracker never scored
+        if np.isfinite(S).any():
+            lo, hi = np.nanpercentile(S, 5, axis=0), np.nanpercentile(S, 95, axis=0)
+            act += np.nanmean(np.clip((S - lo) / (hi - lo + 0.05), 0, 1), axis=1) * len(X.THESIS_RULES)
+        for r in X.THESIS_RULES:
             x = F[:, col[r.feature]]
-            n = neutral[r.name]
-            span = r.peak - r.neutral
-            if not math.isfinite(n):
-                continue
-            act += np.nan_to_num(np.clip((x - n) / span, 0, 1))
-        k = max(3, int(round(rest_share * len(res))))
-        rest_idx = np.argsort(act, kind="stable")[:k]
-        with np.errstate(all="ignore"):
-            neutral = {r.name: float(np.nanmedian(F[rest_idx, col[r.feature]])) for r in X.RULES}
+            guess = float(np.nanpercentile(x, {"low": 10, "high": 90}.get(r.rest, 50)))
+            if math.isfinite(guess):
+                act += np.nan_to_num(np.clip((x - guess) / (r.peak - r.neutral), 0, 1))
+    k = max(3, int(round(rest_share * len(res))))
+    rest_idx = np.argsort(act, kind="stable")[:k]
     cal, _ = neutral_entries(base, [feats[i] for i in rest_idx], [scores[i] for i in rest_idx], "offline")
     # pass 2: peaks from the whole take
     top = max(3, int(round(top_share * len(res))))

@@ -248,13 +248,19 @@ def default_bank() -> dict[str, FilterSpec]:
     return {s.name: s for s in specs}
 
 
+# The design every weight starts with: the one that measured best (docs/solver.md, `ez3d bench
+# filters`): One Euro halves the jitter of held poses on real traces for under a frame of lag,
+# less lag than the thesis' Hanning filter and a third of the error of the 17-tap designs.
+DEFAULT_FILTER = "one_euro"
+
+
 class FilterBank:
     """One filter instance per weight name, each built from a spec of the bank.
 
     ``choice`` maps a weight name to a spec name; names without a choice use ``default``.
     """
 
-    def __init__(self, specs: dict[str, FilterSpec] | None = None, default: str = "hanning"):
+    def __init__(self, specs: dict[str, FilterSpec] | None = None, default: str = DEFAULT_FILTER):
         self.specs = dict(specs or default_bank())
         if default not in self.specs:
             raise ValueError(f"no filter {default!r} in the bank")

@@ -117,6 +117,30 @@ class SolverService:
             return
         self.calib_id = cid
         self.load_calibration(calib, "capture (synthetic rig)")
+        try:                              # a restarted solver finds the rig at once (see step)
+            calibfile.save(self._rig_cache(cid), calib)
+        except (OSError, ValueError) as e:
+            log.debug("cannot cache the capture's calibration: %s", e)
+
+    def _rig_cache(self, cid: str):
+        return self.s.data_dir / "rigs" / f"{''.join(c for c in str(cid) if c.isalnum())[:40]}.json"
+
+    def _cached_capture_calibration(self, header: dict) -> bool:
+        """The capture's rig from an earlier run, by its ``calib_id``, without waiting for it to
+        come round in a frame header."""
+        cid = header.get("calib_id")
+        if not cid or self.calib is not None:
+            return False
+        p = self._rig_cache(cid)
+        if not p.is_file():
+            return False
+        try:
+            calib = calibfile.load(p)
+        except CalibrationError:
+            return False
+        self.calib_id = cid
+        self.load_calibration(calib, "capture (synthetic rig, remembered)")
+        return True
 
     # -- expression calibration, profiles ---------------------------------------------------
     def _apply_expression(self) -> None:
@@ -335,6 +359,7 @@ class SolverService:
             self.counters.inc("stale")
             return None
         self._adopt_capture_calibration(msg.header)
+        self._cached_capture_calibration(msg.header)
         if self.calib is None and msg.header.get("calib_id") and self.counters.get("waiting_for_calibration") < 60:
             self.counters.inc("waiting_for_calibration")   # the capture sends its rig within a second
             return None
@@ -381,7 +406,9 @@ class SolverService:
     def run(self) -> None:
         s = self.s
         try:
-            left_tr, right_tr = self.tracker_factory("left"), self.tracker_factory("right")
+            with ThreadPoolExecutor(2, thread_name_prefix="tracker-init") as pool:   # both at once
+                left_f, right_f = pool.submit(self.tracker_factory, "left"), pool.submit(self.tracker_factory, "right")
+                left_tr, right_tr = left_f.result(), right_f.result()
         except Exception as e:
             self.error = f"tracker: {e}"
             log.error("cannot start the trackers: %s", e)
