@@ -229,10 +229,11 @@ class StereoPipeline:
         return res
 
     def _hold(self, res: FrameResult, t: float) -> FrameResult:
-        """Keep the last pose and weights; ease them to neutral once the face is gone long enough."""
-        res.pose = self._last_pose
+        """Keep the last pose and weights; ease them to neutral once the face is gone long enough
+        (weights to 0, the head's rotation to facing the cameras; its position stays)."""
         gone = 0.0 if self._last_ok_t is None else t - self._last_ok_t
         k = 1.0 if gone <= self.neutral_after_s else max(0.0, 1.0 - (gone - self.neutral_after_s) / max(self.ease_s, 1e-6))
+        res.pose = self._last_pose if k == 1.0 else _ease_pose(self._last_pose, k)
         res.weights = {n: w * k for n, w in self._last_weights.items()}
         res.raw_weights = dict(res.weights)
         if k == 0.0:
@@ -286,6 +287,12 @@ def mono_lift(xy: np.ndarray, calib: StereoCalibration, side: str, model_mesh: n
     if side == "right":                                     # x_r = R x_l + T  →  x_l = Rᵀ (x_r − T)
         pts = (pts - calib.T.ravel()) @ calib.R
     return pts
+
+
+def _ease_pose(pose: headpose.Pose, k: float) -> headpose.Pose:
+    """``pose`` with its rotation a share ``k`` of the way from facing the cameras (identity)."""
+    q = pose.q * k + np.array([0.0, 0.0, 0.0, 1.0]) * (1.0 - k)      # nlerp: q has w ≥ 0
+    return headpose.Pose(headpose.matrix_from_quaternion(q / np.linalg.norm(q)), pose.t.copy(), pose.rms_cm)
 
 
 def _view(r: TrackResult) -> dict:

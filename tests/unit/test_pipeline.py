@@ -86,9 +86,11 @@ def test_one_camera_lost_solves_from_the_other_view_and_both_lost_eases_to_neutr
     assert not r.ok and r.reason == "no face" and r.weights["jawOpen"] == pytest.approx(held["jawOpen"], abs=0.02)
     r = p.process(img, img, 3.6)
     assert r.weights["jawOpen"] == pytest.approx(0.6 * held["jawOpen"], abs=0.02)
+    assert 0 < r.pose.q[1] < p._last_pose.q[1]                  # the head turns back, part of the way
     r = p.process(img, img, 5.0)
     assert max(r.weights.values()) == 0.0
-    np.testing.assert_allclose(r.pose.R, p._last_pose.R)
+    np.testing.assert_allclose(r.pose.R, np.eye(3), atol=1e-9)   # facing the cameras
+    np.testing.assert_allclose(r.pose.t, p._last_pose.t)
 
 
 def test_a_re_initialised_tracker_resets_the_filters():
