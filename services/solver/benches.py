@@ -333,7 +333,7 @@ def twente_consistency(folder: str) -> dict:
 
 def run_solvers(args) -> int:
     from ez3d.shared.calibfile import ideal_rig
-    from ez3d.solver.evaluation import solver_mae
+    from ez3d.solver.evaluation import rule_mae, solver_mae
     from ez3d.solver.exprcalib import calibrate_offline
 
     out = {}
@@ -348,7 +348,8 @@ def run_solvers(args) -> int:
         cal = calibrate_offline(res)
         shapes = sorted({k for t in truth for k in t} & set(TRUTH_SHAPES + EVAL_SHAPES)) or list(TRUTH_SHAPES)
         out[name] = {"found": f"{sum(r.ok for r in res)}/{len(res)}",
-                     "mae": solver_mae(res, truth, shapes, cal, _modes_for)}
+                     "mae": solver_mae(res, truth, shapes, cal, _modes_for),
+                     "rules": rule_mae(res, truth, shapes, cal)}
     try:
         out["twente"] = twente_consistency(args.twente)
     except FileNotFoundError as e:
@@ -366,9 +367,10 @@ def run_solvers(args) -> int:
                           f"| {r['ratio']['smile_moment'].get(s)} | {r['learned']['smile_moment'].get(s)} |")
                 continue
             print(f"\n{name}: found {r['found']}; MAE against truth (offline two-pass calibration, unfiltered)")
-            print("| shape | ratio | learned | better |")
-            print("|---|---|---|---|")
+            print("| shape | ratio | learned | better | each ratio rule |")
+            print("|---|---|---|---|---|")
             for s, m in r["mae"].items():
                 best = min(m, key=m.get) if m else "-"
-                print(f"| {s} | {m.get('ratio', '-')} | {m.get('learned', '-')} | {best} |")
+                rules = ", ".join(f"{k} {v}" for k, v in r["rules"].get(s, {}).items())
+                print(f"| {s} | {m.get('ratio', '-')} | {m.get('learned', '-')} | {best} | {rules} |")
     return 0

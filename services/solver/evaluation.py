@@ -170,3 +170,19 @@ def solver_mae(results, truth: list[dict[str, float]], shapes, calibration, mode
             if err[s]:
                 out[s][mode] = round(float(np.mean(err[s])), 4)
     return out
+
+
+def rule_mae(results, truth: list[dict[str, float]], shapes, calibration) -> dict[str, dict[str, float]]:
+    """``{shape: {rule: MAE}}`` for every ratio rule that can drive each shape (a shape may have
+    two: the thesis' two-sided smile and the sided one; the lip gap and the jaw drop)."""
+    from . import expressions as X
+
+    table = calibration.ratio_table()
+    out: dict[str, dict[str, float]] = {}
+    for s in shapes:
+        for rule in (r for r in X.RULES if s in r.shapes):
+            err = [abs(X.ratio(r.distances.get(rule.feature, float("nan")), *table[rule.name]) - float(tw[s]))
+                   for r, tw in zip(results, truth) if r.ok and s in tw]
+            if err:
+                out.setdefault(s, {})[rule.name] = round(float(np.mean(err)), 4)
+    return out

@@ -163,7 +163,7 @@ RULES: tuple[Rule, ...] = (
     Rule("right_eye_wide", "lid_right", ("eyeWideRight",), 0.6, 0.9, "high"),
     Rule("squint_left", "lower_lid_left", ("eyeSquintLeft", "cheekSquintLeft"), 0.25, 0.0, "mid"),
     Rule("squint_right", "lower_lid_right", ("eyeSquintRight", "cheekSquintRight"), 0.25, 0.0, "mid"),
-    Rule("jaw_drop", "jaw_drop", (), 6.3, 8.3, "low"),
+    Rule("jaw_drop", "jaw_drop", ("jawOpen",), 6.3, 8.3, "low"),
     Rule("press_left", "lip_thick_left", ("mouthPressLeft",), 1.6, 1.0, "mid"),
     Rule("press_right", "lip_thick_right", ("mouthPressRight",), 1.6, 1.0, "mid"),
     Rule("cheek_puff", "cheek_width", ("cheekPuff",), 9.5, 10.3, "low"),
@@ -197,6 +197,7 @@ for _r in RULES:
         SHAPE_RULE.setdefault(_s, _r.name)
 SHAPE_RULE["mouthSmileLeft"] = "smile_left"
 SHAPE_RULE["mouthSmileRight"] = "smile_right"
+SHAPE_RULE["jawOpen"] = "open_mouth"
 DERIVED_SHAPES = ("mouthClose",)
 RATIO_SHAPES: tuple[str, ...] = tuple(SHAPE_RULE) + DERIVED_SHAPES
 

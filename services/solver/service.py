@@ -268,6 +268,10 @@ class SolverService:
             self.bank.select(shape, name)
         return shape
 
+    def set_default_filter(self, name: str) -> None:
+        with self._lock:
+            self.bank.set_default(name)
+
     def add_filter(self, spec: FilterSpec) -> None:
         with self._lock:
             old = self.bank.specs.get(spec.name)

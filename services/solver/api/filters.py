@@ -55,10 +55,10 @@ async def add_design(request: Request) -> dict:
 async def set_default(request: Request) -> dict:
     d = await body(request, Default)
     svc = request.app.state.svc
-    if d.default not in svc.bank.specs:
-        raise HTTPException(404, f"no filter design {d.default!r}")
-    with svc._lock:
-        svc.bank.set_default(d.default)
+    try:
+        svc.set_default_filter(d.default)
+    except KeyError:
+        raise HTTPException(404, f"no filter design {d.default!r}") from None
     return svc.filters_state()
 
 
