@@ -39,6 +39,9 @@ def add_filters_arguments(p) -> None:
 def add_solvers_arguments(p) -> None:
     p.add_argument("--take", action="append", default=[], help="a performer take folder with truth.jsonl (repeatable)")
     p.add_argument("--twente", default=str(DATA / "stereo-faces-twente" / "subject1"), help="Twente subject folder")
+    p.add_argument("--twente-calib", nargs=2, metavar=("LM", "MR"),
+                   help="stereo calibrations of the Twente rig's Left–Middle and Middle–Right pairs "
+                        "(`ez3d calibrate` on its calibration images): adds the stereo comparison")
     p.add_argument("--no-photo", action="store_true")
     p.add_argument("--frames", type=int, default=300)
     p.add_argument("--json", action="store_true")
@@ -331,6 +334,62 @@ def twente_consistency(folder: str) -> dict:
     return out
 
 
+TWENTE_MOMENTS = {"smile": ("1", "1", "1"), "neutral_a": ("1093", "1090", "1093"), "neutral_b": ("1457", "1453", "1457"),
+                  "tongue_left": ("365", "364", "365"), "tongue_out": ("729", "727", "729")}
+
+
+def twente_stereo(folder: str, calib_files) -> dict:
+    """Each solver's weights from the two real stereo pairs of the Twente rig (Left–Middle,
+    Middle–Right) per moment, calibrated on the neutral moment (spans: the defaults, the rig's
+    unit, chessboard squares, scaled by a 14 cm face): ``{mode: {moment: {shape: [LM, MR]}}}``,
+    with the lip width per pair in cm."""
+    import cv2
+
+    from ez3d.shared import calibfile
+    from ez3d.solver import expressions as X
+    from ez3d.solver.exprcalib import ExpressionCalibration
+    from ez3d.solver.filters import FilterBank
+    from ez3d.solver.pipeline import StereoPipeline, solve_weights
+    from ez3d.solver.tracking import FaceTracker
+
+    d, cams = Path(folder), ("Left", "Middle", "Right")
+    img = lambda cam, f: cv2.cvtColor(cv2.imread(str(d / f"subject1_{cam}_{f}.jpg"), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    pairs = {}
+    for name, (a, b), cf in (("LM", (0, 1), calib_files[0]), ("MR", (1, 2), calib_files[1])):
+        with FaceTracker(name="l") as tl, FaceTracker(name="r") as tr:
+            p = StereoPipeline((tl, tr), calibfile.load(cf), FilterBank(default="none"))
+            res = {}
+            for k, (m, frames) in enumerate(TWENTE_MOMENTS.items()):
+                tl.reset(); tr.reset()                       # stills: each tracked afresh
+                res[m] = p.process(img(cams[a], frames[a]), img(cams[b], frames[b]), float(k))
+            p.close()
+        n = res["neutral_b"]
+        scale = 14.0 / float(np.linalg.norm(n.mesh3d[454] - n.mesh3d[234])) if n.ok else float("nan")
+        pairs[name] = (res, scale)
+    out = {"lip_width_cm": {k: {m: round(r.distances.get("lip_width", float("nan")) * sc, 2) for m, r in res.items() if r.ok}
+                            for k, (res, sc) in pairs.items()}}
+    for mode in ("ratio", "learned"):
+        modes = _modes_for(mode)
+        per = {}
+        for name, (res, scale) in pairs.items():
+            if not res["neutral_b"].ok:
+                continue
+            f0, s0 = res["neutral_b"].distances, res["neutral_b"].scores
+            cal = ExpressionCalibration()
+            for r in X.RULES:
+                span = (r.peak - r.neutral) / (scale if X.FEATURES[r.feature].unit == "cm" else 1.0)
+                cal.ratio[r.name].neutral, cal.ratio[r.name].peak = f0[r.feature], f0[r.feature] + span
+            for sh in cal.learned:
+                cal.learned[sh].neutral = s0.get(sh, 0.0)
+            for m, r in res.items():
+                if r.ok:
+                    w = solve_weights(r.distances, r.scores, cal, modes)
+                    for sh in EVAL_SHAPES:
+                        per.setdefault(m, {}).setdefault(sh, []).append(round(w[sh], 2))
+        out[mode] = per
+    return out
+
+
 def run_solvers(args) -> int:
     from ez3d.shared.calibfile import ideal_rig
     from ez3d.solver.evaluation import rule_mae, solver_mae
@@ -352,12 +411,23 @@ def run_solvers(args) -> int:
                      "rules": rule_mae(res, truth, shapes, cal)}
     try:
         out["twente"] = twente_consistency(args.twente)
+        if args.twente_calib:
+            out["twente_stereo"] = twente_stereo(args.twente, args.twente_calib)
     except FileNotFoundError as e:
         _log(f"skipping Twente: {e}")
     if args.json:
         print(json.dumps(out, indent=2))
     else:
         for name, r in out.items():
+            if name == "twente_stereo":
+                print("\nTwente stereo (Left–Middle / Middle–Right), calibrated on the neutral moment; lip width cm:",
+                      r["lip_width_cm"])
+                print("| moment | shape | ratio LM / MR | learned LM / MR |")
+                print("|---|---|---|---|")
+                for m in TWENTE_MOMENTS:
+                    for sh in EVAL_SHAPES:
+                        print(f"| {m} | {sh} | {r['ratio'].get(m, {}).get(sh)} | {r['learned'].get(m, {}).get(sh)} |")
+                continue
             if name == "twente":
                 print("\nTwente (real, three cameras, monocular per view): spread between views of one moment; the smile moment")
                 print("| shape | ratio spread | learned spread | ratio on smile | learned on smile |")

@@ -211,7 +211,7 @@ def ratio(d: float, neutral: float, peak: float) -> float:
     span = peak - neutral
     if abs(span) < 1e-9 or not np.isfinite(d):
         return 0.0
-    return float(np.clip((d - neutral) / span, 0.0, 1.0))
+    return float(np.clip((d - neutral) / span, 0.0, 1.0)) + 0.0        # + 0.0: no -0.0
 
 
 def rule_weights(feats: dict[str, float], table: dict[str, tuple[float, float]], rules=RULES) -> dict[str, float]:
