@@ -189,14 +189,15 @@ RULES: tuple[Rule, ...] = (
 RULES_BY_NAME: dict[str, Rule] = {r.name: r for r in RULES}
 THESIS_RULES: tuple[Rule, ...] = tuple(r for r in RULES if r.thesis)
 
-# The rule each shape follows in ``ratio`` mode (a shape driven by two rules, like the thesis'
-# two-sided smile and the new sided one, has its default chosen here; see docs/solver.md).
+# The rule each shape follows in ``ratio`` mode. A shape two rules can drive takes the one that
+# measured better (`ez3d bench solvers`, docs/solver.md): the thesis' lip width for the smiles
+# (MAE 0.19 against 0.24–0.27 for the sided corner rules on the photo rig) and its lip gap for
+# jawOpen (the jaw drop is within 0.005 of it, and the lip gap is what the thesis calibrated).
 SHAPE_RULE: dict[str, str] = {}
 for _r in RULES:
     for _s in _r.shapes:
         SHAPE_RULE.setdefault(_s, _r.name)
-SHAPE_RULE["mouthSmileLeft"] = "smile_left"
-SHAPE_RULE["mouthSmileRight"] = "smile_right"
+SHAPE_RULE["mouthSmileLeft"] = SHAPE_RULE["mouthSmileRight"] = "smile"
 SHAPE_RULE["jawOpen"] = "open_mouth"
 DERIVED_SHAPES = ("mouthClose",)
 RATIO_SHAPES: tuple[str, ...] = tuple(SHAPE_RULE) + DERIVED_SHAPES
