@@ -51,5 +51,9 @@ def create_app(svc, settings: SolverSettings) -> FastAPI:
             if e.name == f"{__name__}.{name}":
                 continue                    # a router another branch has not landed yet
             raise
-        app.include_router(mod.router)
+        # a router module exposes ``router``, or ``router_for(settings)``; ``restore(svc, settings)``
+        # (optional) brings back what it saved (e.g. the stereo calibration in force)
+        app.include_router(mod.router_for(settings) if hasattr(mod, "router_for") else mod.router)
+        if hasattr(mod, "restore"):
+            mod.restore(svc, settings)
     return app
