@@ -487,7 +487,7 @@ def _get(res, name):
 
 
 def calibrate_offline(results, base: ExpressionCalibration | None = None, rest_share: float = 0.2,
-                      top_share: float = 0.03) -> ExpressionCalibration:
+                      top_share: float = 0.03, start_share: float = 0.05) -> ExpressionCalibration:
     """A calibration from a whole take's first-pass results (two-pass solving).
 
     Parameters
@@ -499,9 +499,10 @@ def calibrate_offline(results, base: ExpressionCalibration | None = None, rest_s
     top_share : a rule's peak is the median of its largest travels over this share of frames
         (at least 3 frames): robust to a single glitch, yet it finds a pose held briefly.
 
-    Resting frames: the ``rest_share`` least active frames, activity being how far each tracker
-    score is above its quietest (5th percentile, over its own range) plus how far the thesis' six
-    features are from a percentile guess of their rest; they give every neutral (median). A rule
+    Resting frames: the ``rest_share`` frames nearest a reference face (the tracker's scores over
+    their ranges, the thesis' six features over their spans): the take's first ``start_share``
+    when they hold still (takes begin at rest), else each value's median over the take. They give
+    every neutral (median). A rule
     whose top travel is below its minimum span (or four times its neutral noise) did not happen
     in the take and keeps ``base``'s span.
     """
@@ -514,21 +515,26 @@ def calibrate_offline(results, base: ExpressionCalibration | None = None, rest_s
     names = sorted({r.feature for r in X.RULES})
     F = np.array([[f.get(n, np.nan) for n in names] for f in feats], float)
     col = {n: i for i, n in enumerate(names)}
-    # pass 1: the resting frames are the least active ones. Activity: how far the tracker's
-    # scores are above their quietest (each over its own range), plus how far the thesis' six
-    # features are from a percentile guess of their rest (each over its default span)
+    # pass 1: the resting frames are the least active ones: the frames nearest a reference face,
+    # in the tracker's scores (each over its own range) and the thesis' six features (each over
+    # its default span), two-sided (one pose moves other shapes below their rest: raising the
+    # brows opens the lids). The reference is the take's start when the start holds still (a take
+    # begins with the performer at rest: the synthetic performer's calibration segment, a
+    # rehearsal's first second), otherwise each value's median over the take (a take shows one
+    # pose at a time, so each shape rests most of it).
     S = np.array([[sc.get(n, np.nan) for n in SCORED] for sc in scores], float)
-    act = np.zeros(len(res))
+    T6 = np.array([F[:, col[r.feature]] for r in X.THESIS_RULES]).T
+    spans = np.array([abs(r.peak - r.neutral) for r in X.THESIS_RULES])
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)          # columns a tracker never scored
-        if np.isfinite(S).any():
-            lo, hi = np.nanpercentile(S, 5, axis=0), np.nanpercentile(S, 95, axis=0)
-            act += np.nanmean(np.clip((S - lo) / (hi - lo + 0.05), 0, 1), axis=1) * len(X.THESIS_RULES)
-        for r in X.THESIS_RULES:
-            x = F[:, col[r.feature]]
-            guess = float(np.nanpercentile(x, {"low": 10, "high": 90}.get(r.rest, 50)))
-            if math.isfinite(guess):
-                act += np.nan_to_num(np.clip((x - guess) / (r.peak - r.neutral), 0, 1))
+        srange = np.nanpercentile(S, 95, axis=0) - np.nanpercentile(S, 5, axis=0) + 0.05
+        k0 = max(5, int(round(start_share * len(res))))
+        start_still = float(np.nanmean(np.r_[np.nanstd(T6[:k0], axis=0) / spans,
+                                             np.nanstd(S[:k0], axis=0) / srange])) < 0.05
+        ref_s = np.nanmedian(S[:k0] if start_still else S, axis=0)
+        ref_f = np.nanmedian(T6[:k0] if start_still else T6, axis=0)
+        act = np.nan_to_num(np.nanmean(np.clip(np.abs(S - ref_s) / srange, 0, 1), axis=1)) * len(X.THESIS_RULES) \
+            + np.nansum(np.clip(np.abs(T6 - ref_f) / spans, 0, 1), axis=1)
     k = max(3, int(round(rest_share * len(res))))
     rest_idx = np.argsort(act, kind="stable")[:k]
     cal, _ = neutral_entries(base, [feats[i] for i in rest_idx], [scores[i] for i in rest_idx], "offline")

@@ -138,3 +138,14 @@ def test_offline_two_pass_recovers_a_scripted_take():
     # a pose the take never shows keeps its default span (not noise blown up to 1)
     d = X.RULES_BY_NAME["cheek_puff"]
     assert cal.ratio["cheek_puff"].peak - cal.ratio["cheek_puff"].neutral == pytest.approx(d.peak - d.neutral)
+
+
+def test_offline_rest_without_a_still_start_comes_from_the_medians():
+    # talking first (the jaw never still), then mostly rest with a few smiles and blinks
+    script = [{"jawOpen": 0.5 + 0.5 * np.sin(i / 2.0)} for i in range(30)]
+    script += [{"smile": 1.0} if i % 25 < 4 else ({"blinkL": 1.0} if i % 31 == 0 else {}) for i in range(150)]
+    results = [FrameResult(True, i / 30, distances=feats(w), scores=scores(w)) for i, w in enumerate(script)]
+    cal = calibrate_offline(results)
+    assert cal.ratio["open_mouth"].neutral == pytest.approx(0.1, abs=0.03)
+    assert cal.ratio["smile"].neutral == pytest.approx(5.0, abs=0.05) and cal.ratio["smile"].peak == pytest.approx(6.6, abs=0.1)
+    assert cal.learned["mouthSmileLeft"].neutral == pytest.approx(0.3, abs=0.02)
