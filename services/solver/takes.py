@@ -166,30 +166,34 @@ class Take:
         return float(self.frames[-1]["t"]) if self.frames else 0.0
 
 
+def iter_records(path: str | Path) -> Iterator[dict[str, Any] | None]:
+    """The take's records line by line (None for a line that does not parse), without loading
+    the whole file."""
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for line in f:
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                yield None
+                continue
+            yield rec if isinstance(rec, dict) else None
+
+
 def read(path: str | Path) -> Take:
     """Read a take; lines that do not parse (a torn last line after a crash) are counted and
     skipped. TakeError when the file has no take header."""
     p = Path(path)
     header, frames, end, bad = None, [], None, 0
-    with open(p, encoding="utf-8", errors="replace") as f:
-        for line in f:
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                bad += 1
-                continue
-            if not isinstance(rec, dict):
-                bad += 1
-                continue
-            kind = rec.get("type")
-            if kind == "take" and header is None:
-                header = rec
-            elif kind == "frame" and isinstance(rec.get("weights"), list):
-                frames.append(rec)
-            elif kind == "end":
-                end = rec
-            else:
-                bad += 1
+    for rec in iter_records(p):
+        kind = rec.get("type") if rec is not None else None
+        if kind == "take" and header is None:
+            header = rec
+        elif kind == "frame" and isinstance(rec.get("weights"), list):
+            frames.append(rec)
+        elif kind == "end":
+            end = rec
+        else:
+            bad += 1
     if header is None:
         raise TakeError(f"{p}: not a take (no header line)")
     return Take(header, frames, end, bad)
@@ -197,13 +201,35 @@ def read(path: str | Path) -> Take:
 
 def csv_rows(take: Take, landmarks: bool = False) -> Iterator[list]:
     """The CSV export, row by row: a header row, then one row per frame."""
-    names = take.names
+    yield from _csv_rows(take.names, take.frames, landmarks)
+
+
+def csv_stream(path: str | Path, landmarks: bool = False, rows_per_chunk: int = 200) -> Iterator[str]:
+    """The CSV export of the take file at ``path`` as text chunks, read as it goes (for long
+    takes: nothing but a chunk is held in memory). TakeError when it has no header."""
+    recs = iter_records(path)
+    header = next((r for r in recs if r is not None and r.get("type") == "take"), None)
+    if header is None:
+        raise TakeError(f"{path}: not a take (no header line)")
+    frames = (r for r in recs if r is not None and r.get("type") == "frame" and isinstance(r.get("weights"), list))
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    for i, row in enumerate(_csv_rows(list(header.get("names") or ARKIT_52), frames, landmarks)):
+        w.writerow(row)
+        if i % rows_per_chunk == rows_per_chunk - 1:
+            yield buf.getvalue()
+            buf.seek(0)
+            buf.truncate()
+    yield buf.getvalue()
+
+
+def _csv_rows(names: list[str], frames, landmarks: bool) -> Iterator[list]:
     head = ["t", "t_capture", "frame", "ok", "mono", "quality_left", "quality_right",
             "head_qx", "head_qy", "head_qz", "head_qw", "head_tx", "head_ty", "head_tz", *names]
     if landmarks:
         head += [f"p{i}_{a}" for i in range(68) for a in "xyz"]
     yield head
-    for r in take.frames:
+    for r in frames:
         h = r.get("head") or {}
         q, t = (h.get("q") or [0, 0, 0, 1]), (h.get("t") or [0, 0, 0])
         q = list(q) if isinstance(q, list) and len(q) == 4 else [0, 0, 0, 1]

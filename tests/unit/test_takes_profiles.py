@@ -102,3 +102,20 @@ def test_profiles_are_validated_atomic_and_remember_the_active_one(tmp_path):
         store.load("broken")
     store.delete("anna")
     assert store.active() is None and store.names() == ["broken"]
+
+
+def test_csv_stream_matches_the_export_and_survives_a_torn_line(tmp_path):
+    store = takes.TakeStore(tmp_path)
+    w = store.start("long", {})
+    for i in range(450):
+        w.add(result(i), i)
+    store.stop()
+    p = tmp_path / "long.jsonl"
+    with open(p, "a") as f:
+        f.write('{"type": "frame", "weights": [0.1')           # a torn line at the end
+    streamed = "".join(takes.csv_stream(p, landmarks=True, rows_per_chunk=100))
+    assert streamed == takes.to_csv(takes.read(p), landmarks=True)
+    assert streamed.count("\n") == 451
+    (tmp_path / "junk.jsonl").write_text("not a take\n")
+    with pytest.raises(takes.TakeError):
+        next(takes.csv_stream(tmp_path / "junk.jsonl"))

@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
-from fastapi.responses import FileResponse, PlainTextResponse
+from fastapi.responses import FileResponse, StreamingResponse
 from pydantic import StringConstraints
 
 from .. import takes as takes_mod
@@ -61,10 +61,17 @@ def get_take(name: str, request: Request, format: Literal["json", "jsonl", "csv"
         if format == "jsonl":
             return FileResponse(path, media_type="application/x-ndjson", filename=path.name)
         if format == "csv":
-            return PlainTextResponse(takes_mod.to_csv(takes_mod.read(path), landmarks), media_type="text/csv",
+            chunks = takes_mod.csv_stream(path, landmarks)
+            first = next(chunks)                     # a file without a header fails here, as a 422
+            return StreamingResponse(_chain(first, chunks), media_type="text/csv",
                                      headers={"Content-Disposition": f'attachment; filename="{path.stem}.csv"'})
         return store.info(name)
     except FileNotFoundError:
         raise HTTPException(404, f"no take {name[:64]!r}") from None
     except TakeError as e:
         raise HTTPException(422, str(e)) from None
+
+
+def _chain(first, rest):
+    yield first
+    yield from rest
