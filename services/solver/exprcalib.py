@@ -36,6 +36,7 @@ from .learned import SCORED
 
 VERSION = 1
 SOURCES = ("default", "wizard", "auto", "offline", "manual")
+MEASURED = ("wizard", "offline", "manual")       # rows the auto-calibration leaves alone
 
 
 @dataclass
@@ -408,7 +409,8 @@ class AutoCalibrator:
     the default span (so a still face does not turn noise into expressions). Learned scores: the
     neutral is their 5th percentile, the peak as for rules with a floor of 0.3.
 
-    Until ``warmup_s`` of frames have come in, :meth:`calibration` returns ``base``.
+    Until ``warmup_s`` of frames have come in, :meth:`calibration` returns ``base``; after, rows
+    the base measured (wizard, offline, by hand) keep their values and the rest run.
     """
 
     def __init__(self, base: ExpressionCalibration | None = None, window_s: float = 30.0, every_s: float = 0.5,
@@ -422,11 +424,12 @@ class AutoCalibrator:
         self._travel: dict[str, float] = {}
         self._last_update: float | None = None
         self._cal: ExpressionCalibration | None = None
+        self._merged: tuple[ExpressionCalibration, ExpressionCalibration] | None = None
 
     def reset(self) -> None:
         self._t.clear(); self._f.clear(); self._s.clear()
         self._travel.clear()
-        self._last_update, self._cal = None, None
+        self._last_update, self._cal, self._merged = None, None, None
 
     @property
     def warm(self) -> bool:
@@ -478,7 +481,18 @@ class AutoCalibrator:
         self._cal = cal
 
     def calibration(self) -> ExpressionCalibration:
-        return self._cal if (self._cal is not None and self.warm) else self.base
+        """The running calibration; rows the base has measured (wizard, offline, by hand) keep
+        the base's values: the auto-calibration fills in the rest."""
+        if self._cal is None or not self.warm:
+            return self.base
+        if self._merged is None or self._merged[0] is not self._cal:
+            cal = self._cal.copy()
+            for part in ("ratio", "learned"):
+                for k, e in getattr(self.base, part).items():
+                    if e.source in MEASURED:
+                        getattr(cal, part)[k] = e
+            self._merged = (self._cal, cal)
+        return self._merged[1]
 
 
 # -- offline, two passes --------------------------------------------------------------------------

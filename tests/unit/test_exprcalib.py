@@ -149,3 +149,16 @@ def test_offline_rest_without_a_still_start_comes_from_the_medians():
     assert cal.ratio["open_mouth"].neutral == pytest.approx(0.1, abs=0.03)
     assert cal.ratio["smile"].neutral == pytest.approx(5.0, abs=0.05) and cal.ratio["smile"].peak == pytest.approx(6.6, abs=0.1)
     assert cal.learned["mouthSmileLeft"].neutral == pytest.approx(0.3, abs=0.02)
+
+
+def test_auto_calibration_fills_in_only_what_the_profile_did_not_measure():
+    base = ExpressionCalibration()
+    base.ratio["open_mouth"].neutral, base.ratio["open_mouth"].peak, base.ratio["open_mouth"].source = 0.2, 3.0, "wizard"
+    a = AutoCalibrator(base)
+    for i in range(200):
+        jaw = 1.0 if i % 50 < 5 else 0.0
+        a.update(i / 30, feats({"jawOpen": jaw, "blinkL": jaw}), scores({}))
+    cal = a.calibration()
+    assert (cal.ratio["open_mouth"].neutral, cal.ratio["open_mouth"].peak) == (0.2, 3.0)
+    assert cal.ratio["left_eye"].source == "auto" and cal.ratio["left_eye"].neutral == pytest.approx(0.9, abs=0.03)
+    assert a.calibration() is cal                          # merged once per recomputation
