@@ -123,7 +123,7 @@ class SolverService:
             log.debug("cannot cache the capture's calibration: %s", e)
 
     def _rig_cache(self, cid: str):
-        return self.s.data_dir / "rigs" / f"{''.join(c for c in str(cid) if c.isalnum())[:40]}.json"
+        return self.s.data_dir / "rigs" / f"{''.join(c for c in str(cid) if c.isalnum())[:40] or 'rig'}.json"
 
     def _cached_capture_calibration(self, header: dict) -> bool:
         """The capture's rig from an earlier run, by its ``calib_id``, without waiting for it to
@@ -253,9 +253,8 @@ class SolverService:
         try:
             self.activate_profile(name)
             log.info("performer profile %s restored", name)
-        except (OSError, ValueError) as e:
+        except (OSError, ValueError) as e:          # the show goes on with the defaults
             log.error("cannot load performer profile %s: %s", name, e)
-            self.error = None
 
     # -- filters and modes --------------------------------------------------------------
     def filters_state(self) -> dict[str, Any]:
