@@ -515,8 +515,9 @@ def calibrate_offline(results, base: ExpressionCalibration | None = None, rest_s
 
     Resting frames: the ``rest_share`` frames nearest a reference face (the tracker's scores over
     their ranges, the thesis' six features over their spans): the take's first ``start_share``
-    when they hold still (takes begin at rest), else each value's median over the take. They give
-    every neutral (median). A rule
+    when they hold still (takes begin at rest), else each value's median over the take (and then
+    a ``low``-rest rule's neutral is at most its 5th percentile: a mouth that talks from the first
+    frame rests closed). They give every neutral (median). A rule
     whose top travel is below its minimum span (or four times its neutral noise) did not happen
     in the take and keeps ``base``'s span.
     """
@@ -552,6 +553,20 @@ def calibrate_offline(results, base: ExpressionCalibration | None = None, rest_s
     k = max(3, int(round(rest_share * len(res))))
     rest_idx = np.argsort(act, kind="stable")[:k]
     cal, _ = neutral_entries(base, [feats[i] for i in rest_idx], [scores[i] for i in rest_idx], "offline")
+    # a feature that only grows from rest (``low``: the lip gap, the cheeks) rests at its least:
+    # where the take does not begin at rest (speech from the first frame) the medians above are
+    # too high; where it does, the resting frames are right (and a pressed mouth goes below rest)
+    low = [r for r in X.RULES if r.rest == "low"] if not start_still else []
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for r in low:
+            e, p5 = cal.ratio[r.name], float(np.nanpercentile(F[:, col[r.feature]], 5))
+            if math.isfinite(p5) and p5 < e.neutral:
+                cal.ratio[r.name] = Entry(p5, p5 + (e.peak - e.neutral), "offline", e.n_neutral, e.n_peak, e.noise)
+        for sh in {s for r in low for s in r.shapes if X.SHAPE_RULE.get(s) == r.name}:
+            e, p5 = cal.learned[sh], float(np.nanpercentile(S[:, SCORED.index(sh)], 5))
+            if math.isfinite(p5) and p5 < e.neutral:
+                cal.learned[sh] = Entry(p5, e.peak, "offline", e.n_neutral, e.n_peak, e.noise)
     # pass 2: peaks from the whole take
     top = max(3, int(round(top_share * len(res))))
     for r in X.RULES:

@@ -16,8 +16,10 @@ from .learned import SCORED
 
 MODES = ("ratio", "learned", "off")
 
-# Shapes where the ratio rule measured better than the learned score (docs/solver.md).
-RATIO_WINS: tuple[str, ...] = ("jawOpen",)
+# Shapes where the ratio rule measured better than the learned score (docs/solver.md): the
+# smiles, whose metric lip width stays right where the tracker's score saturates on a face that
+# smiles at rest (MAE 0.01–0.09 against 0.10–0.25 on the synthetic performer's takes).
+RATIO_WINS: tuple[str, ...] = ("mouthSmileLeft", "mouthSmileRight")
 
 
 def default_mode(shape: str) -> str:
