@@ -245,6 +245,9 @@ def plot(out: dict, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    out = {k: v for k, v in out.items() if any(math.isfinite(r["jitter_ratio"]) for r in v)}   # sets with holds
+    if not out:
+        return
     fig, axes = plt.subplots(1, len(out), figsize=(5.2 * len(out), 4.2), squeeze=False)
     for ax, (name, rows) in zip(axes[0], out.items()):
         for r in rows:

@@ -5,9 +5,9 @@ bench commands (:mod:`ez3d.solver.benches`) feed it traces.
 Filter metrics, for a weight trace ``x`` (raw, 0..1) and a reference ``ref`` (the truth where
 there is one; otherwise the raw trace smoothed without delay, the motion the performer made):
 
-- *still* frames: where ``ref`` is held above 0.05 and barely moves (|Δref| < 0.01 per frame
-  for at least 8 frames, after it has been so for 8 frames, so a long filter's delayed move is
-  over; at 0 the clipping hides any jitter);
+- *still* frames: where ``ref`` is held above 0.05 and barely moves (|Δref| < 0.01 per frame)
+  for at least 6 frames after its first 9 (the 17-tap designs' response to the move before is
+  over; the same frames for every design; at 0 the clipping hides any jitter);
   **jitter** = the RMS of the output's own high frequencies there (the output minus its
   delay-free smoothing: what the audience sees as trembling, whatever the lag), also as a
   ratio to the raw trace's;
@@ -25,8 +25,8 @@ import numpy as np
 
 from .filters import FilterBank, FilterSpec
 
-STILL_STEP, STILL_RUN, FAST_STEP = 0.01, 8, 0.03
-SETTLE = 8          # frames a still stretch must have lasted: a long filter's delayed move is over
+STILL_STEP, STILL_RUN, FAST_STEP = 0.01, 6, 0.03
+SETTLE = 9          # frames of a hold skipped first: the longest design's (17 taps) response is over
 HELD = 0.05         # still frames count where the weight is held above this (at 0 the clip hides any jitter)
 
 
@@ -57,8 +57,9 @@ def _runs(mask: np.ndarray, min_len: int) -> np.ndarray:
 
 
 def still_mask(ref: np.ndarray, settle: int = SETTLE) -> np.ndarray:
-    """Frames where ``ref`` has been still for ``settle`` frames and stays still: a delayed
-    output is not still moving there."""
+    """Frames where ``ref`` is held (above :data:`HELD`, moving less than :data:`STILL_STEP` a
+    frame) for at least :data:`STILL_RUN` frames after its first ``settle``: every design's
+    delayed response to the move before is over there, and all are judged on the same frames."""
     d = np.abs(np.diff(ref, prepend=ref[:1]))
     runs = _runs((d < STILL_STEP) & (ref > HELD), STILL_RUN + settle)
     out = runs.copy()
