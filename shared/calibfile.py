@@ -3,8 +3,13 @@
 Fields (lengths in cm, the unit of the chessboard square): ``version``, ``image_size`` [w, h],
 ``K1``, ``D1``, ``K2``, ``D2`` (intrinsics and OpenCV distortion of the left and right camera),
 ``R``, ``T`` (right camera from left: ``x_r = R x_l + T``), ``rms`` (stereo reprojection RMS, px),
-``views_used``; optional ``E``, ``F``, ``R1``, ``R2``, ``P1``, ``P2``, ``Q`` (rectification),
-``per_view_rms``, ``views_rejected``, ``board``, ``created``, ``source``.
+``views_used``; optional ``E``, ``F``, ``R1``, ``R2``, ``P1``, ``P2``, ``Q`` (rectification, as
+OpenCV's ``stereoRectify`` gives them; checked for shape and finiteness when present),
+``per_view_rms`` (one entry per image pair: ``name``, ``found``, ``rms_left``, ``rms_right``,
+``rms``, ``used``, ``reason``), ``views_rejected`` (``name``, ``reason``), ``rms_left``/``rms_right``
+(each camera alone), ``epipolar_px``, ``distortion_model``, ``board`` (``kind``, ``spec``,
+``inner_corners``, ``square``...), ``unit`` (``"cm"``, or ``"squares"`` when the square size was
+unknown), ``created``, ``source``. Unknown fields are kept and written back.
 """
 from __future__ import annotations
 
@@ -22,6 +27,8 @@ from . import atomic
 
 VERSION = 1
 MAX_FILE_BYTES = 1 << 20
+OPTIONAL_MATRICES = {"E": (3, 3), "F": (3, 3), "R1": (3, 3), "R2": (3, 3), "P1": (3, 4), "P2": (3, 4),
+                     "Q": (4, 4)}
 
 
 class CalibrationError(ValueError):
@@ -50,6 +57,23 @@ class StereoCalibration:
         P1 = self.K1 @ np.hstack([np.eye(3), np.zeros((3, 1))])
         P2 = self.K2 @ np.hstack([self.R, self.T.reshape(3, 1)])
         return P1, P2
+
+    def scaled_to(self, size: tuple[int, int]) -> "StereoCalibration":
+        """The same rig for images resized to ``size`` (w, h): focal lengths and principal
+        points scaled (pixel centres kept), distortion, R and T unchanged. Rectification fields
+        are dropped (recompute them for the new size)."""
+        sx, sy = size[0] / self.image_size[0], size[1] / self.image_size[1]
+
+        def k(K):
+            K = K.copy()
+            K[0, 0], K[0, 1], K[1, 1] = K[0, 0] * sx, K[0, 1] * sx, K[1, 1] * sy
+            K[0, 2], K[1, 2] = (K[0, 2] + 0.5) * sx - 0.5, (K[1, 2] + 0.5) * sy - 0.5
+            return K
+
+        extra = {key: v for key, v in self.extra.items() if key not in OPTIONAL_MATRICES}
+        extra["scaled_from"] = [int(self.image_size[0]), int(self.image_size[1])]
+        return StereoCalibration((int(size[0]), int(size[1])), k(self.K1), self.D1.copy(), k(self.K2),
+                                 self.D2.copy(), self.R.copy(), self.T.copy(), self.rms, self.views_used, extra)
 
     def to_dict(self) -> dict[str, Any]:
         d = {
@@ -105,12 +129,19 @@ class StereoCalibration:
         if np.linalg.norm(T) <= 0:
             raise CalibrationError(f"{where}: T is zero (no baseline)")
         rms = d.get("rms")
+        if rms is not None and not (isinstance(rms, (int, float)) and not isinstance(rms, bool)
+                                    and math.isfinite(rms) and rms >= 0):
+            raise CalibrationError(f"{where}: rms must be a non-negative number of pixels")
+        views = d.get("views_used", 0)
+        if not (isinstance(views, int) and not isinstance(views, bool) and views >= 0):
+            raise CalibrationError(f"{where}: views_used must be a non-negative integer")
+        optional = {k: arr(k, shape) for k, shape in OPTIONAL_MATRICES.items() if d.get(k) is not None}
         known = {"version", "image_size", "K1", "D1", "K2", "D2", "R", "T", "rms", "views_used"}
         return cls(image_size=(size[0], size[1]), K1=K1, D1=arr("D1", sizes=(4, 5, 8, 12, 14)), K2=K2,
                    D2=arr("D2", sizes=(4, 5, 8, 12, 14)), R=R, T=T,
                    rms=float(rms) if isinstance(rms, (int, float)) else float("nan"),
-                   views_used=int(d.get("views_used") or 0),
-                   extra={k: v for k, v in d.items() if k not in known})
+                   views_used=views,
+                   extra={**{k: v for k, v in d.items() if k not in known}, **optional})
 
 
 def loads(text: str | bytes, where: str = "calibration") -> StereoCalibration:

@@ -1,10 +1,27 @@
 """Rigid head pose: the rotation and translation that carry the performer's neutral shape onto
-the current 3D landmarks (Kabsch/Umeyama on the points that expressions do not move).
+the current 3D landmarks (weighted Kabsch/Umeyama without scale, made robust by iteratively
+reweighted least squares on the points that expressions do not move).
 
 Pose convention: ``x_cam = R @ x_head + t``; ``q`` is R as a unit quaternion ``[x, y, z, w]``
 (scalar last, as three.js and glTF use), ``t`` in cm in the left camera frame. The head frame is
-the neutral shape's own: origin at its centroid of stable points, x towards the performer's left
-eye... (see :func:`head_frame`).
+the neutral shape's own (:func:`head_basis`): origin at the centroid of its stable points, x from
+the performer's right outer eye corner to the left one, y down the face (nose bridge → chin,
+made orthogonal), z = x × y (into the face, the camera's direction of view for a frontal face).
+A frontal neutral face is therefore the identity rotation.
+
+Two steps:
+
+1. robust Kabsch of the neutral shape's stable points onto the triangulated ones (IRLS with
+   Cauchy weights, scale from the median residual: a point one view tracked badly gets a small
+   weight);
+2. :func:`refine_stereo`: the same rigid model refined on the *pixels* of both views. A stereo
+   rig's depth error is many times its lateral error, and Kabsch weighs them alike; fitting the
+   reprojections is the maximum-likelihood pose under pixel noise. On the Twente rig it halves
+   the disagreement of head rotations measured by two different camera pairs (≈5° → ≈2°,
+   docs/accuracy.md).
+
+Stable points: with the tracker's mesh, :data:`STABLE_MESH`; without it, the iBUG points of
+:data:`~ez3d.solver.landmarks68.STABLE`.
 """
 from __future__ import annotations
 
@@ -12,14 +29,27 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .landmarks68 import STABLE
+from .landmarks68 import MAPPING, STABLE
+
+# Mesh vertices for head pose (MediaPipe's 478-point topology), symmetric left/right: the nose,
+# the eye corners, the upper forehead and the temples beside the eyes. (The bony ring under the
+# eyes is steady in talking-head video but rises with a broad smile.)
+STABLE_MESH: tuple[int, ...] = (
+    6, 197, 195, 5, 4, 1, 19, 168, 94, 98, 327,                 # nose
+    33, 263, 133, 362, 130, 359,                                # eye corners
+    151, 108, 337, 109, 338, 10,                                # upper forehead
+    226, 446, 143, 372,                                         # temples beside the eyes
+)
+ROBUST_ITERATIONS = 6
 
 
 @dataclass
 class Pose:
     R: np.ndarray          # (3, 3)
     t: np.ndarray          # (3,) cm
-    rms_cm: float = 0.0    # residual of the rigid fit over the stable points
+    rms_cm: float = 0.0    # weighted residual of the rigid fit over the stable points
+    inlier_fraction: float = 1.0
+    rms_px: float = float("nan")   # reprojection RMS of the stable points after refine_stereo
 
     @property
     def q(self) -> np.ndarray:
@@ -29,6 +59,10 @@ class Pose:
         """Camera-frame points → head frame (undo the pose)."""
         return (pts - self.t) @ self.R
 
+    def to_camera(self, pts: np.ndarray) -> np.ndarray:
+        """Head-frame points → camera frame."""
+        return pts @ self.R.T + self.t
+
     def to_dict(self) -> dict:
         return {"q": [round(float(v), 6) for v in self.q], "t": [round(float(v), 4) for v in self.t]}
 
@@ -37,42 +71,114 @@ IDENTITY = Pose(np.eye(3), np.zeros(3))
 
 
 def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> Pose:
-    """Best rotation + translation (no scale) with ``dst ≈ R @ src + t`` for ``(N, 3)`` points."""
+    """Best rotation + translation (no scale) with ``dst ≈ R @ src + t`` for ``(N, 3)`` points,
+    each weighted by ``weights`` ``(N,)`` (default equal)."""
     w = np.ones(len(src)) if weights is None else np.asarray(weights, float)
     w = w / w.sum()
     cs, cd = w @ src, w @ dst
     H = (src - cs).T @ ((dst - cd) * w[:, None])
     U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(Vt.T @ U.T))
+    d = np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0
     R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
     t = cd - R @ cs
     res = dst - (src @ R.T + t)
     return Pose(R, t, float(np.sqrt(w @ np.sum(res ** 2, axis=1))))
 
 
-def head_frame(neutral68: np.ndarray) -> np.ndarray:
-    """Express a neutral 68-point shape (camera frame) in its own head frame: origin at the
-    centroid of the stable points, x from the right to the left eye corners, y down the face,
-    z out of the face towards the camera's direction of view."""
+def robust_kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None,
+                  iterations: int = ROBUST_ITERATIONS, min_scale: float = 0.05) -> Pose:
+    """:func:`kabsch` made robust by iteratively reweighted least squares.
+
+    Each round weights point i by ``w_i / (1 + (r_i / c)²)`` (Cauchy), ``r_i`` its residual and
+    ``c = 2.385 · max(1.4826 · median(r), min_scale)`` cm. ``inlier_fraction``: points with
+    ``r_i < 3c`` at the end.
+    """
+    w0 = np.ones(len(src)) if weights is None else np.asarray(weights, float)
+    pose = kabsch(src, dst, w0)
+    r = np.linalg.norm(dst - pose.to_camera(src), axis=1)
+    for _ in range(iterations):
+        c = 2.385 * max(1.4826 * float(np.median(r[w0 > 0])), min_scale)
+        w = w0 / (1.0 + (r / c) ** 2)
+        pose = kabsch(src, dst, w)
+        r = np.linalg.norm(dst - pose.to_camera(src), axis=1)
+    pose.inlier_fraction = float(np.mean(r[w0 > 0] < 3 * c)) if iterations else 1.0
+    return pose
+
+
+def head_basis(neutral68: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(B, c)``: rows of ``B`` (3, 3) are the head axes in camera coordinates, ``c`` (3,) the
+    origin, for a neutral 68-point shape in the camera frame (see the module docstring)."""
     c = neutral68[list(STABLE)].mean(axis=0)
     x = neutral68[45] - neutral68[36]                   # right outer → left outer eye corner
-    x /= np.linalg.norm(x)
+    x = x / np.linalg.norm(x)
     down = neutral68[8] - neutral68[27]                 # nose bridge → chin
     z = np.cross(x, down)
     z /= np.linalg.norm(z)
     y = np.cross(z, x)
-    B = np.stack([x, y, z])                             # rows: head axes in camera coordinates
-    return (neutral68 - c) @ B.T
+    return np.stack([x, y, z]), c
 
 
-def solve_pose(reference68: np.ndarray, current68: np.ndarray, stable=STABLE) -> Pose:
-    """Pose of ``current68`` (camera frame) relative to ``reference68`` (head frame)."""
-    idx = list(stable)
-    ok = np.all(np.isfinite(current68[idx]), axis=1)
-    idx = [i for i, k in zip(idx, ok) if k]
-    if len(idx) < 4:
+def head_frame(neutral68: np.ndarray, pts: np.ndarray | None = None) -> np.ndarray:
+    """Express ``pts`` (default: the neutral shape itself), camera frame, in the head frame of
+    ``neutral68``."""
+    B, c = head_basis(neutral68)
+    return ((neutral68 if pts is None else pts) - c) @ B.T
+
+
+@dataclass
+class HeadModel:
+    """The performer's neutral shape in the head frame: ``points68`` (68, 3) and, when the
+    tracker gave one, ``mesh`` (478, 3)."""
+
+    points68: np.ndarray
+    mesh: np.ndarray | None = None
+
+    @classmethod
+    def from_neutral(cls, points68: np.ndarray, mesh: np.ndarray | None = None) -> "HeadModel":
+        """From a neutral frame's 3D landmarks (camera frame)."""
+        return cls(head_frame(points68), None if mesh is None else head_frame(points68, mesh))
+
+    def solve(self, points68: np.ndarray, mesh: np.ndarray | None = None, views=None,
+              weights: np.ndarray | None = None) -> Pose:
+        """Pose of the current frame from its 3D points (camera frame).
+
+        Uses the mesh's stable vertices when both this model and the frame have a mesh, else the
+        68 points' stable set: robust Kabsch first; then, when ``views`` is given, the pose is
+        refined on the pixels (:func:`refine_stereo`). ``views``: ``[(project, uv), ...]`` with
+        ``uv`` the observed pixels of the same points (478 mesh or 68, as used). ``weights``:
+        per point of that set (e.g. a triangulation inlier mask), multiplying the robust ones.
+        """
+        use_mesh = self.mesh is not None and mesh is not None and len(mesh) == len(self.mesh)
+        ref, cur, stable = (self.mesh, mesh, STABLE_MESH) if use_mesh else (self.points68, points68, STABLE)
+        pose = solve_pose(ref, cur, stable, weights)
+        if views and pose is not IDENTITY:
+            idx = np.asarray(stable, int)
+            obs = [(p, _as_points_of(np.asarray(uv, float), len(ref))[idx]) for p, uv in views]
+            ok = np.all([np.all(np.isfinite(uv), axis=1) for _, uv in obs], axis=0)
+            w = None if weights is None else np.asarray(weights, float)[idx]
+            if ok.sum() >= 4:
+                pose = refine_stereo(pose, ref[idx[ok]], [(p, uv[ok]) for p, uv in obs],
+                                     None if w is None else w[ok])
+        return pose
+
+
+def _as_points_of(uv: np.ndarray, n: int) -> np.ndarray:
+    """Pixels of the set of ``n`` points: a 478-point mesh is mapped to the 68 when needed."""
+    if len(uv) != n and n == len(MAPPING):
+        return MAPPING.astype(np.float64) @ uv
+    return uv
+
+
+def solve_pose(reference: np.ndarray, current: np.ndarray, stable=STABLE,
+               weights: np.ndarray | None = None) -> Pose:
+    """Pose of ``current`` (camera frame) relative to ``reference`` (head frame), robust, on
+    the ``stable`` points that are finite (and weighted > 0). Identity when fewer than 4."""
+    idx = np.asarray(stable, int)
+    w = np.ones(len(idx)) if weights is None else np.asarray(weights, float)[idx]
+    ok = np.all(np.isfinite(current[idx]), axis=1) & np.all(np.isfinite(reference[idx]), axis=1) & (w > 0)
+    if ok.sum() < 4:
         return IDENTITY
-    return kabsch(reference68[idx], current68[idx])
+    return robust_kabsch(reference[idx[ok]], current[idx[ok]], w[ok])
 
 
 def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
@@ -109,3 +215,53 @@ def angle_deg(R1: np.ndarray, R2: np.ndarray) -> float:
     """Angle of the rotation between two rotation matrices, in degrees."""
     c = (np.trace(R1.T @ R2) - 1) / 2
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def _rodrigues(w: np.ndarray) -> np.ndarray:
+    th = float(np.linalg.norm(w))
+    if th < 1e-12:
+        return np.eye(3)
+    k = w / th
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx
+
+
+def refine_stereo(pose: Pose, model: np.ndarray, views, weights: np.ndarray | None = None,
+                  iterations: int = 8) -> Pose:
+    """Refine ``pose`` by minimising the reprojection error of the rigid ``model`` points
+    ``(N, 3)`` (head frame) in every view, robustly (Cauchy IRLS inside Gauss–Newton).
+
+    ``views``: a list of ``(project, uv)`` with ``project(points_left_frame) -> (N, 2)`` pixels
+    and ``uv`` ``(N, 2)`` the observed pixels. Kabsch on triangulated points weighs the depth
+    error (many times the lateral error on a stereo rig) like the lateral one; this fit weighs
+    each view's pixels alike, the maximum-likelihood pose under pixel noise.
+    """
+    w0 = np.ones(len(model)) if weights is None else np.asarray(weights, float)
+    R, t = pose.R.copy(), pose.t.copy()
+
+    def residuals(R, t):
+        X = model @ R.T + t
+        return np.concatenate([(p(X) - uv).ravel() for p, uv in views])
+
+    r = residuals(R, t)
+    n_views = len(views)
+    for _ in range(iterations):
+        per_pt = np.linalg.norm(r.reshape(n_views, -1, 2), axis=2)          # (views, N)
+        c = 2.385 * max(1.4826 * float(np.median(per_pt)), 0.3)
+        w = (w0[None, :] / (1.0 + (per_pt / c) ** 2)).repeat(2, axis=1).ravel()
+        J = np.empty((len(r), 6))
+        eps = 1e-6
+        for k in range(6):
+            d = np.zeros(6)
+            d[k] = eps
+            J[:, k] = (residuals(_rodrigues(d[:3]) @ R, t + d[3:]) - r) / eps
+        sw = np.sqrt(w)
+        step, *_ = np.linalg.lstsq(J * sw[:, None], -r * sw, rcond=None)
+        R, t = _rodrigues(step[:3]) @ R, t + step[3:]
+        r = residuals(R, t)
+        if np.linalg.norm(step) < 1e-9:
+            break
+    res = np.linalg.norm(r.reshape(n_views, -1, 2), axis=2)
+    rms_cm = float(np.sqrt(np.mean(np.sum((model @ R.T + t - pose.to_camera(model)) ** 2, axis=1))))
+    return Pose(R, t, max(pose.rms_cm, rms_cm), float(np.mean(res < 3 * c)) if iterations else pose.inlier_fraction,
+                float(np.sqrt(np.mean(res ** 2))))

@@ -53,5 +53,6 @@ def to68(mesh: np.ndarray) -> np.ndarray:
 JAW = tuple(range(0, 17))
 RIGHT_EYE = tuple(range(36, 42))
 LEFT_EYE = tuple(range(42, 48))
-# Points that do not move with expressions: the rigid set for head pose.
-STABLE = (27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 39, 42, 45, 0, 16, 1, 15)
+# Points that do not move with expressions: the rigid set for head pose (nose, eye corners; not
+# the jaw line, whose points slide with the silhouette as the head turns).
+STABLE = (27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 39, 42, 45)

@@ -34,6 +34,8 @@ class FrameResult:
     points68: np.ndarray | None = None        # (68, 3) cm, left camera frame
     mesh3d: np.ndarray | None = None          # (478, 3) cm, left camera frame
     reprojection_px: float = float("nan")
+    errors68_px: np.ndarray | None = None     # (68,) reprojection error of each point (stereo frames)
+    inliers68: np.ndarray | None = None       # (68,) bool: points whose error is not an outlier
     pose: headpose.Pose = field(default_factory=lambda: headpose.IDENTITY)
     distances: dict[str, float] = field(default_factory=dict)
     raw_weights: dict[str, float] = field(default_factory=dict)
@@ -66,16 +68,19 @@ class StereoPipeline:
     """
 
     def __init__(self, trackers, calib: StereoCalibration, bank: FilterBank | None = None,
-                 table: dict[str, tuple[float, float]] | None = None, max_reprojection_px: float = 6.0,
-                 neutral_after_s: float = 1.5, ease_s: float = 0.5):
+                 table: dict[str, tuple[float, float]] | None = None,
+                 max_reprojection_px: float = triangulation.DEFAULT_MAX_MEDIAN_PX,
+                 neutral_after_s: float = 1.5, ease_s: float = 0.5,
+                 triangulator: triangulation.Triangulator | None = None):
         self.trackers = trackers
         self.calib = calib
+        # geometry (triangulation model, consistency limit: median reprojection px; head model)
+        self.triangulator = triangulator or triangulation.Triangulator(max_median_px=max_reprojection_px)
+        self.head: headpose.HeadModel | None = None
         self.bank = bank or FilterBank()
         self.table = dict(table or expressions.TABLE_4_5)
-        self.max_reprojection_px = max_reprojection_px
         self.neutral_after_s = neutral_after_s
         self.ease_s = ease_s
-        self.reference68: np.ndarray | None = None     # neutral shape in the head frame
         self._last_points68: np.ndarray | None = None
         self._last_weights: dict[str, float] = {}
         self._last_pose = headpose.IDENTITY
@@ -87,11 +92,17 @@ class StereoPipeline:
 
     def set_calibration(self, calib: StereoCalibration) -> None:
         self.calib = calib
-        self.reference68 = None
+        self.head = None
 
-    def set_neutral(self, points68: np.ndarray) -> None:
-        """Use ``points68`` (camera frame) as the performer's neutral shape for head pose."""
-        self.reference68 = headpose.head_frame(points68)
+    def set_neutral(self, points68: np.ndarray, mesh: np.ndarray | None = None) -> None:
+        """Use ``points68`` (and the ``mesh``, camera frame) as the performer's neutral shape for
+        head pose."""
+        self.head = headpose.HeadModel.from_neutral(points68, mesh)
+
+    @property
+    def reference68(self) -> np.ndarray | None:
+        """The neutral 68 points in the head frame (None until set)."""
+        return None if self.head is None else self.head.points68
 
     # -- stages --------------------------------------------------------------------------
     def track(self, left: np.ndarray | None, right: np.ndarray | None, t: float) -> tuple[TrackResult, TrackResult]:
@@ -121,18 +132,22 @@ class StereoPipeline:
 
         t2 = time.perf_counter()
         if rl.ok and rr.ok:
-            tri = triangulation.triangulate(self.calib, np.vstack([rl.xy, l68]), np.vstack([rr.xy, r68]))
-            mesh3d, pts68 = tri.points[: len(rl.xy)], tri.points[len(rl.xy):]
-            res.reprojection_px = float(np.sqrt(np.mean(tri.error_px[len(rl.xy):] ** 2)))
-            if not np.isfinite(res.reprojection_px) or res.reprojection_px > self.max_reprojection_px:
-                res.reason = f"inconsistent pair: reprojection {res.reprojection_px:.1f} px"
-                return self._hold(res, t)
-            if np.median(pts68[:, 2]) <= 0:
-                res.reason = "face behind the cameras (wrong calibration?)"
+            # geometry: triangulate mesh + 68, judge the pair on the mesh's robust statistics
+            n = len(rl.xy)
+            tri = self.triangulator(self.calib, np.vstack([rl.xy, l68]), np.vstack([rr.xy, r68]))
+            mesh3d, pts68 = tri.points[:n], tri.points[n:]
+            res.reprojection_px = float(np.sqrt(np.mean(tri.error_px[n:] ** 2)))
+            verdict = self.triangulator.assess(triangulation.Triangulation(mesh3d, tri.error_px[:n]))
+            res.errors68_px = tri.error_px[n:]
+            res.inliers68 = triangulation.Triangulation(pts68, tri.error_px[n:]).inliers()
+            inliers = verdict.inliers.astype(float)
+            if not verdict.consistent:
+                res.reason = verdict.reason
                 return self._hold(res, t)
             res.mesh3d, res.points68 = mesh3d, pts68
             self._last_points68 = pts68
         elif (rl.ok or rr.ok) and self._last_points68 is not None:
+            inliers = None
             view = rl if rl.ok else rr
             v68 = l68 if rl.ok else r68
             s, R, tt = _similarity(v68[list(landmarks68.STABLE)].astype(float), self._last_points68[list(landmarks68.STABLE)])
@@ -146,9 +161,9 @@ class StereoPipeline:
         tm["triangulate"] = (time.perf_counter() - t2) * 1000
 
         t3 = time.perf_counter()
-        if self.reference68 is None:
-            self.set_neutral(res.points68)
-        res.pose = headpose.solve_pose(self.reference68, res.points68)
+        if self.head is None:
+            self.set_neutral(res.points68, res.mesh3d)
+        res.pose = self.head.solve(res.points68, res.mesh3d, self._pose_views(rl, rr), inliers)
         tm["pose"] = (time.perf_counter() - t3) * 1000
 
         t4 = time.perf_counter()
@@ -164,6 +179,17 @@ class StereoPipeline:
         res.ok = True
         self._last_weights, self._last_pose, self._last_ok_t = res.weights, res.pose, t
         return res
+
+    def _pose_views(self, rl: TrackResult, rr: TrackResult):
+        """The views that saw the face, as ``(project, mesh pixels)`` for the head pose's
+        reprojection refinement (geometry)."""
+        c = self.calib
+        views = []
+        if rl.ok:
+            views.append((lambda X: triangulation.project(X, c.K1, c.D1), rl.xy))
+        if rr.ok:
+            views.append((lambda X: triangulation.project(X, c.K2, c.D2, c.R, c.T), rr.xy))
+        return views
 
     def _hold(self, res: FrameResult, t: float) -> FrameResult:
         """Keep the last pose and weights; ease them to neutral once the face is gone long enough."""

@@ -2,62 +2,173 @@
 
 Two models:
 
-- :func:`triangulate` (default): undistort both views with the full calibration, linear DLT
-  triangulation, per-point reprojection error in pixels (distortion included);
-- :func:`triangulate_parallel`: the thesis' ideal parallel rig (eq. 2.37–2.41), for comparison.
+- ``full`` (default, :func:`triangulate`): undistort both views with the full calibration,
+  optionally move each pair of points onto its epipolar lines by the optimal correction
+  (Hartley–Sturm, ``cv2.correctMatches``, ``method="optimal"``), then linear DLT; per-point
+  reprojection error in pixels, distortion included;
+- ``parallel`` (:func:`triangulate_parallel`): the thesis' ideal parallel rig (eq. 2.37–2.41)
+  with f1, f2 (mean of fx, fy) and b = |T|, for comparison. It ignores distortion and the rig's
+  rotation, so on a real rig it is biased (docs/accuracy.md has the figures).
+
+:class:`Triangulator` wraps either model and judges each frame with robust statistics
+(:meth:`Triangulation.assess`): a point is an outlier when its error is far above the frame's
+median (median + 4σ, σ from the MAD, and at least :data:`OUTLIER_FLOOR_PX`); a frame is
+inconsistent (out-of-sync pair, a different face in each view, a wrong calibration) when the
+median error of its points exceeds the limit, so a few bad points (a jaw-line vertex the two views
+see differently) neither flag a good frame nor hide a bad one.
 
 Everything is in the left camera's frame (x right, y down, z forward), in the calibration's
 unit (cm). Pure numpy/OpenCV: no I/O.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
 from ez3d.shared.calibfile import StereoCalibration
 
+MODELS = ("full", "parallel")
+METHODS = ("dlt", "optimal")
+OUTLIER_FLOOR_PX = 2.0
+DEFAULT_MAX_MEDIAN_PX = 4.0
+
 
 @dataclass
 class Triangulation:
     """``points``: ``(N, 3) float64`` cm; ``error_px``: ``(N,)`` mean reprojection error of each
-    point over both views; ``rms_px``: over all points."""
+    point over both views; ``error_left``/``error_right``: ``(N,)`` per view."""
 
     points: np.ndarray
     error_px: np.ndarray
+    error_left: np.ndarray | None = None
+    error_right: np.ndarray | None = None
 
     @property
     def rms_px(self) -> float:
-        return float(np.sqrt(np.mean(self.error_px ** 2))) if self.error_px.size else float("nan")
+        e = self.error_px[np.isfinite(self.error_px)]
+        return float(np.sqrt(np.mean(e ** 2))) if e.size else float("nan")
+
+    @property
+    def median_px(self) -> float:
+        e = self.error_px[np.isfinite(self.error_px)]
+        return float(np.median(e)) if e.size else float("nan")
+
+    def inliers(self, floor_px: float = OUTLIER_FLOOR_PX, k: float = 4.0) -> np.ndarray:
+        """``(N,) bool``: points whose error is not an outlier among this frame's points."""
+        e = self.error_px
+        ok = np.isfinite(e) & np.all(np.isfinite(self.points), axis=1)
+        if not ok.any():
+            return ok
+        med = float(np.median(e[ok]))
+        sigma = 1.4826 * float(np.median(np.abs(e[ok] - med)))
+        return ok & (e <= med + max(k * sigma, floor_px))
+
+    def assess(self, max_median_px: float = DEFAULT_MAX_MEDIAN_PX, min_inliers: float = 0.6) -> "Quality":
+        """Judge the frame: consistent when the median error is within ``max_median_px`` and at
+        least ``min_inliers`` of the points are inliers; points behind a camera fail it too."""
+        inl = self.inliers()
+        med = self.median_px
+        q = Quality(True, med, self.rms_px, float(inl.mean()) if inl.size else 0.0, inl)
+        if not np.isfinite(med):
+            q.consistent, q.reason = False, "no finite point"
+        elif med > max_median_px:
+            q.consistent, q.reason = False, (f"inconsistent pair: median reprojection {med:.1f} px "
+                                             f"> {max_median_px:g} px")
+        elif q.inlier_fraction < min_inliers:
+            q.consistent, q.reason = False, f"inconsistent pair: only {100 * q.inlier_fraction:.0f} % of points agree"
+        elif np.median(self.points[inl, 2]) <= 0:
+            q.consistent, q.reason = False, "points behind the cameras (wrong calibration?)"
+        return q
 
 
-def undistort(pts: np.ndarray, K: np.ndarray, D: np.ndarray) -> np.ndarray:
-    """Pixel points ``(N, 2)`` → normalised image coordinates ``(N, 2)`` (distortion removed)."""
+@dataclass
+class Quality:
+    """A frame's verdict: ``consistent``, median and RMS reprojection error (px), the fraction
+    and ``(N,) bool`` mask of inlier points, and the ``reason`` when not consistent."""
+
+    consistent: bool
+    median_px: float
+    rms_px: float
+    inlier_fraction: float
+    inliers: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, bool))
+    reason: str = ""
+
+
+def undistort(pts: np.ndarray, K: np.ndarray, D: np.ndarray, P: np.ndarray | None = None) -> np.ndarray:
+    """Pixel points ``(N, 2)`` → normalised image coordinates ``(N, 2)`` (distortion removed), or
+    ideal pixels of the camera ``P`` (3×3) when given."""
     p = np.ascontiguousarray(pts, np.float64).reshape(-1, 1, 2)
-    return cv2.undistortPoints(p, K, D).reshape(-1, 2)
+    if _ITER is not None:                     # OpenCV 4: the criteria need the Iter variant
+        return _ITER(p, K, D, None, P, _UNDISTORT_CRITERIA).reshape(-1, 2)
+    return cv2.undistortPoints(p, K, D, None, None, P, _UNDISTORT_CRITERIA).reshape(-1, 2)
+
+
+# OpenCV 4's plain undistortPoints stops after 5 iterations (≈0.1 px off at a wide lens' edge)
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-10)
+_ITER = getattr(cv2, "undistortPointsIter", None)
 
 
 def project(points: np.ndarray, K: np.ndarray, D: np.ndarray, R: np.ndarray | None = None,
             T: np.ndarray | None = None) -> np.ndarray:
     """3D points ``(N, 3)`` in the left frame → pixels ``(N, 2)`` of a camera at (R, T)."""
-    rvec = cv2.Rodrigues(np.eye(3) if R is None else R)[0]
+    rvec = cv2.Rodrigues(np.eye(3) if R is None else np.asarray(R, float))[0]
     tvec = np.zeros(3) if T is None else np.asarray(T, float)
     out, _ = cv2.projectPoints(np.ascontiguousarray(points, np.float64).reshape(-1, 1, 3), rvec, tvec, K, D)
     return out.reshape(-1, 2)
 
 
-def triangulate(calib: StereoCalibration, left_px: np.ndarray, right_px: np.ndarray) -> Triangulation:
-    """Triangulate corresponding pixel points ``(N, 2)`` of the left and right view."""
-    nl = undistort(left_px, calib.K1, calib.D1)
-    nr = undistort(right_px, calib.K2, calib.D2)
+def _skew(t: np.ndarray) -> np.ndarray:
+    return np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]], float)
+
+
+def fundamental(calib: StereoCalibration) -> np.ndarray:
+    """``F`` (3×3) between undistorted pixels: ``x_r^T F x_l = 0``."""
+    E = _skew(np.asarray(calib.T, float).ravel()) @ calib.R
+    return np.linalg.inv(calib.K2).T @ E @ np.linalg.inv(calib.K1)
+
+
+def triangulate(calib: StereoCalibration, left_px: np.ndarray, right_px: np.ndarray,
+                method: str = "dlt") -> Triangulation:
+    """Triangulate corresponding pixel points ``(N, 2)`` of the left and right view.
+
+    ``method``: ``"dlt"`` (linear, on undistorted normalised coordinates) or ``"optimal"``
+    (first the Hartley–Sturm correction that moves both points the least distance, in ideal
+    pixels, onto a pair of epipolar lines; then DLT, which is then exact).
+    """
+    left_px = np.asarray(left_px, np.float64).reshape(-1, 2)
+    right_px = np.asarray(right_px, np.float64).reshape(-1, 2)
+    if method == "optimal":
+        ul = undistort(left_px, calib.K1, calib.D1, calib.K1)
+        ur = undistort(right_px, calib.K2, calib.D2, calib.K2)
+        cl, cr = cv2.correctMatches(fundamental(calib), ul.reshape(1, -1, 2), ur.reshape(1, -1, 2))
+        ok = np.all(np.isfinite(cl), axis=-1) & np.all(np.isfinite(cr), axis=-1)
+        if ok.all():
+            ul, ur = cl.reshape(-1, 2), cr.reshape(-1, 2)
+        nl = undistort(ul, calib.K1, np.zeros(5))
+        nr = undistort(ur, calib.K2, np.zeros(5))
+    elif method == "dlt":
+        nl = undistort(left_px, calib.K1, calib.D1)
+        nr = undistort(right_px, calib.K2, calib.D2)
+    else:
+        raise ValueError(f"unknown triangulation method {method!r} ({', '.join(METHODS)})")
     P1 = np.hstack([np.eye(3), np.zeros((3, 1))])
-    P2 = np.hstack([calib.R, calib.T.reshape(3, 1)])
+    P2 = np.hstack([calib.R, np.asarray(calib.T, float).reshape(3, 1)])
     X = cv2.triangulatePoints(P1, P2, nl.T, nr.T)
-    pts = (X[:3] / X[3]).T
-    el = np.linalg.norm(project(pts, calib.K1, calib.D1) - left_px, axis=1)
-    er = np.linalg.norm(project(pts, calib.K2, calib.D2, calib.R, calib.T) - right_px, axis=1)
-    return Triangulation(pts, 0.5 * (el + er))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pts = (X[:3] / X[3]).T
+    return _with_errors(calib, pts, left_px, right_px)
+
+
+def _with_errors(calib: StereoCalibration, pts: np.ndarray, left_px: np.ndarray, right_px: np.ndarray) -> Triangulation:
+    good = np.all(np.isfinite(pts), axis=1)
+    el = np.full(len(pts), np.nan)
+    er = np.full(len(pts), np.nan)
+    if good.any():
+        el[good] = np.linalg.norm(project(pts[good], calib.K1, calib.D1) - left_px[good], axis=1)
+        er[good] = np.linalg.norm(project(pts[good], calib.K2, calib.D2, calib.R, calib.T) - right_px[good], axis=1)
+    return Triangulation(pts, 0.5 * (el + er), el, er)
 
 
 def triangulate_parallel(left_px: np.ndarray, right_px: np.ndarray, f1: float, f2: float, b: float,
@@ -73,3 +184,50 @@ def triangulate_parallel(left_px: np.ndarray, right_px: np.ndarray, f1: float, f
     with np.errstate(divide="ignore", invalid="ignore"):
         Z = f1 * f2 * b / disparity
     return np.stack([u[:, 0] / f1 * Z, u[:, 1] / f1 * Z, Z], axis=1)
+
+
+def parallel_parameters(calib: StereoCalibration) -> tuple[float, float, float, np.ndarray, np.ndarray]:
+    """``(f1, f2, b, c1, c2)`` of the thesis' model from a full calibration: f the mean of fx and
+    fy (the thesis' f = (fc(1) + fc(2))/2), b = |T|, c the principal points."""
+    f1 = float(calib.K1[0, 0] + calib.K1[1, 1]) / 2
+    f2 = float(calib.K2[0, 0] + calib.K2[1, 1]) / 2
+    return f1, f2, calib.baseline_cm, calib.K1[:2, 2].copy(), calib.K2[:2, 2].copy()
+
+
+def triangulate_parallel_calib(calib: StereoCalibration, left_px: np.ndarray, right_px: np.ndarray) -> Triangulation:
+    """The parallel model with its parameters from ``calib``; errors are the reprojection
+    errors under the same ideal model (right camera at +b x, same orientation, no distortion)."""
+    f1, f2, b, c1, c2 = parallel_parameters(calib)
+    left_px = np.asarray(left_px, np.float64).reshape(-1, 2)
+    right_px = np.asarray(right_px, np.float64).reshape(-1, 2)
+    pts = triangulate_parallel(left_px, right_px, f1, f2, b, c1, c2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pl = np.stack([f1 * pts[:, 0] / pts[:, 2], f1 * pts[:, 1] / pts[:, 2]], axis=1) + c1
+        pr = np.stack([f2 * (pts[:, 0] - b) / pts[:, 2], f2 * pts[:, 1] / pts[:, 2]], axis=1) + c2
+    el = np.linalg.norm(pl - left_px, axis=1)
+    er = np.linalg.norm(pr - right_px, axis=1)
+    return Triangulation(pts, 0.5 * (el + er), el, er)
+
+
+class Triangulator:
+    """The triangulation stage, configured once: ``model`` (``full`` | ``parallel``), ``method``
+    (``dlt`` | ``optimal``, full model only) and the consistency limit ``max_median_px``.
+
+    ``tri(calib, left_px, right_px)`` → :class:`Triangulation`; ``tri.assess(t)`` →
+    :class:`Quality`.
+    """
+
+    def __init__(self, model: str = "full", method: str = "dlt", max_median_px: float = DEFAULT_MAX_MEDIAN_PX):
+        if model not in MODELS:
+            raise ValueError(f"unknown model {model!r} ({', '.join(MODELS)})")
+        if method not in METHODS:
+            raise ValueError(f"unknown method {method!r} ({', '.join(METHODS)})")
+        self.model, self.method, self.max_median_px = model, method, float(max_median_px)
+
+    def __call__(self, calib: StereoCalibration, left_px: np.ndarray, right_px: np.ndarray) -> Triangulation:
+        if self.model == "parallel":
+            return triangulate_parallel_calib(calib, left_px, right_px)
+        return triangulate(calib, left_px, right_px, self.method)
+
+    def assess(self, t: Triangulation) -> Quality:
+        return t.assess(self.max_median_px)

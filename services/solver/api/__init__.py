@@ -9,7 +9,7 @@ from fastapi import FastAPI
 
 from ez3d.shared.settings import SolverSettings
 
-from . import status
+from . import calibration, status
 
 
 def create_app(svc, settings: SolverSettings) -> FastAPI:
@@ -28,4 +28,6 @@ def create_app(svc, settings: SolverSettings) -> FastAPI:
     app.state.svc = svc
     app.state.settings = settings
     app.include_router(status.router)
+    app.include_router(calibration.router_for(settings))
+    calibration.restore(svc, settings)
     return app

@@ -1,0 +1,327 @@
+"""Offline solving of recorded takes: the live per-frame logic (:class:`StereoPipeline`) over
+image pairs read from files, one record per pair. Used by ``ez3d solve`` and ``ez3d track``.
+
+Inputs (:func:`open_pairs`): two videos (read in step), two images, two folders or two globs of
+images (paired in natural sort order, or by the frame number in their names with
+``pair_by="number"``: cameras that are not frame-locked number one moment differently, e.g.
+``Left_1093`` ↔ ``Middle_1090``). Images are independent moments (each tracker starts afresh, as
+for a still photo) unless ``sequence=True``; video frames are a sequence.
+
+Records (:func:`solve_record`): ``frame``, ``ok``, ``quality`` [left, right], ``reprojection_px``,
+``landmarks3d`` (68 × [x, y, z] cm, left camera frame, or null), ``head`` {q, t}, ``distances``
+{pose: cm}, ``weights`` {ARKit name: value}, plus ``reason``, ``mono``, ``errors_px`` (68
+per-point reprojection errors), ``source`` (the two file names, for images), and ``mesh3d``
+(478 points) on request. Failed frames are records too, with ``ok`` false.
+"""
+from __future__ import annotations
+
+import glob
+import math
+import os
+import re
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Iterator
+
+import cv2
+import numpy as np
+
+from ez3d.shared.calibfile import StereoCalibration
+
+from .calibration import natural_key
+from .pipeline import FrameResult, StereoPipeline
+
+IMAGE_EXT = (".jpg", ".jpeg", ".png", ".bmp", ".ppm", ".pgm", ".tif", ".tiff", ".webp")
+VIDEO_EXT = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv")
+
+
+class InputError(ValueError):
+    """Inputs that cannot be paired or read; the message says which and why."""
+
+
+# -- reading ---------------------------------------------------------------------------------
+def is_video(path: str) -> bool:
+    return os.path.isfile(path) and path.lower().endswith(VIDEO_EXT)
+
+
+def image_list(spec: str) -> list[str]:
+    """The images named by a file, a folder (its images) or a glob, in natural order."""
+    if os.path.isdir(spec):
+        files = [os.path.join(spec, f) for f in os.listdir(spec) if f.lower().endswith(IMAGE_EXT)]
+    elif os.path.isfile(spec):
+        files = [spec]
+    else:
+        files = [f for f in glob.glob(os.path.expanduser(spec)) if os.path.isfile(f)]
+    return sorted(files, key=lambda p: natural_key(os.path.basename(p)))
+
+
+def frame_number(path: str) -> int | None:
+    """The last number in a file name (``subject1_Left_1093.jpg`` → 1093)."""
+    nums = re.findall(r"\d+", os.path.splitext(os.path.basename(path))[0])
+    return int(nums[-1]) if nums else None
+
+
+def pair_by_number(left: list[str], right: list[str], max_gap: int = 8) -> tuple[list[tuple[str, str]], list[str]]:
+    """Pair each left image with the right image whose frame number is nearest (within
+    ``max_gap``), one to one, in order. Returns the pairs and the files left unpaired."""
+    ln = [(frame_number(p), p) for p in left]
+    rn = [(frame_number(p), p) for p in right]
+    if any(n is None for n, _ in ln + rn):
+        raise InputError("pairing by frame number needs a number in every file name")
+    cand = sorted((abs(a - b), i, j) for i, (a, _) in enumerate(ln) for j, (b, _) in enumerate(rn) if abs(a - b) <= max_gap)
+    used_l, used_r, pairs = set(), set(), []
+    for _, i, j in cand:
+        if i not in used_l and j not in used_r:
+            used_l.add(i)
+            used_r.add(j)
+            pairs.append((i, j))
+    pairs.sort()
+    out = [(ln[i][1], rn[j][1]) for i, j in pairs]
+    unpaired = [p for k, (_, p) in enumerate(ln) if k not in used_l] + [p for k, (_, p) in enumerate(rn) if k not in used_r]
+    return out, unpaired
+
+
+@dataclass
+class Pair:
+    """One moment: RGB images ``(H, W, 3) uint8`` (None when a side could not be read)."""
+
+    index: int
+    left: np.ndarray | None
+    right: np.ndarray | None
+    t: float
+    names: tuple[str, str] | None = None
+    problems: list[str] = field(default_factory=list)
+
+
+class PairReader:
+    """Iterates :class:`Pair` values from two videos or two image lists. ``len()`` is the
+    number of pairs (for videos: the longer file's frame count as the container reports it)."""
+
+    def __init__(self, left: str, right: str, pair_by: str = "order", max_gap: int = 8, fps: float = 30.0):
+        self.fps = fps
+        vl, vr = is_video(left), is_video(right)
+        if vl != vr:
+            raise InputError("give two videos or two sets of images, not one of each")
+        self.kind = "video" if vl else "images"
+        self.unpaired: list[str] = []
+        if vl:
+            self.paths = (left, right)
+            caps = [cv2.VideoCapture(p) for p in self.paths]
+            for p, c in zip(self.paths, caps):
+                if not c.isOpened():
+                    raise InputError(f"cannot open video {p}")
+            n = [int(c.get(cv2.CAP_PROP_FRAME_COUNT) or 0) for c in caps]
+            f = caps[0].get(cv2.CAP_PROP_FPS)
+            self.fps = f if f and f > 0 and math.isfinite(f) else fps
+            for c in caps:
+                c.release()
+            self._n = max(n)
+            self.pairs: list[tuple[str, str]] = []
+        else:
+            lf, rf = image_list(left), image_list(right)
+            for side, spec, files in (("left", left, lf), ("right", right, rf)):
+                if not files:
+                    raise InputError(f"no images in --{side} {spec}")
+            if pair_by == "number":
+                self.pairs, self.unpaired = pair_by_number(lf, rf, max_gap)
+                if not self.pairs:
+                    raise InputError(f"no left and right images have frame numbers within {max_gap}")
+            elif pair_by == "order":
+                if len(lf) != len(rf):
+                    raise InputError(f"{len(lf)} left images but {len(rf)} right images (they are paired in sorted "
+                                     f"order; --pair-by number pairs them by the frame numbers in their names)")
+                self.pairs = list(zip(lf, rf))
+            else:
+                raise InputError(f"unknown pairing {pair_by!r} (order, number)")
+            self._n = len(self.pairs)
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __iter__(self) -> Iterator[Pair]:
+        if self.kind == "video":
+            yield from self._videos()
+            return
+        for i, (a, b) in enumerate(self.pairs):
+            imgs, problems = [], []
+            for p in (a, b):
+                im = cv2.imread(p, cv2.IMREAD_COLOR)
+                if im is None:
+                    problems.append(f"{p}: not a readable image")
+                imgs.append(None if im is None else cv2.cvtColor(im, cv2.COLOR_BGR2RGB))
+            yield Pair(i, imgs[0], imgs[1], i / self.fps, (os.path.basename(a), os.path.basename(b)), problems)
+
+    def _videos(self) -> Iterator[Pair]:
+        caps = [cv2.VideoCapture(p) for p in self.paths]
+        try:
+            i = 0
+            while True:
+                imgs = []
+                for c in caps:
+                    ok, im = c.read()
+                    imgs.append(cv2.cvtColor(im, cv2.COLOR_BGR2RGB) if ok and im is not None else None)
+                if imgs[0] is None and imgs[1] is None:
+                    return
+                problems = [f"{s} video has no frame {i}" for s, im in zip(("left", "right"), imgs) if im is None]
+                yield Pair(i, imgs[0], imgs[1], i / self.fps, None, problems)
+                i += 1
+        finally:
+            for c in caps:
+                c.release()
+
+
+# -- the calibration's image size ------------------------------------------------------------
+def fit_calibration(calib: StereoCalibration, size: tuple[int, int]) -> StereoCalibration:
+    """``calib`` for images of ``size`` (w, h): unchanged when it matches, scaled when the
+    images are the calibrated ones resized (same aspect ratio); :class:`InputError` otherwise."""
+    w0, h0 = calib.image_size
+    w, h = size
+    if (w, h) == (w0, h0):
+        return calib
+    if abs(w / w0 - h / h0) > 0.01 * (w / w0):
+        raise InputError(f"images are {w}x{h} but the calibration is for {w0}x{h0} (another aspect ratio: "
+                         "calibrate at this size)")
+    return calib.scaled_to(size)
+
+
+# -- solving ---------------------------------------------------------------------------------
+def _r(x, nd=4):
+    if x is None:
+        return None
+    x = float(x)
+    return round(x, nd) if math.isfinite(x) else None
+
+
+def _pts(a: np.ndarray | None, nd: int = 4):
+    if a is None:
+        return None
+    return [[_r(v, nd) for v in p] for p in np.asarray(a, float)]
+
+
+def solve_record(index: int, res: FrameResult, names=None, mesh: bool = False) -> dict:
+    """One frame's record in the ``ez3d solve`` format (see the module docstring)."""
+    rec = {"frame": index, "ok": bool(res.ok), "quality": [_r(q, 2) for q in res.quality],
+           "reprojection_px": _r(res.reprojection_px, 3),
+           "landmarks3d": _pts(res.points68) if res.ok else None,
+           "head": res.pose.to_dict(),
+           "distances": {k: _r(v) for k, v in res.distances.items()} if res.ok else {},
+           "weights": {k: _r(v) for k, v in res.weights.items()},
+           "reason": res.reason, "mono": bool(res.mono),
+           "errors_px": None if res.errors68_px is None else [_r(e, 2) for e in res.errors68_px]}
+    if names is not None:
+        rec["source"] = list(names)
+    if mesh:
+        rec["mesh3d"] = _pts(res.mesh3d) if res.ok else None
+    return rec
+
+
+def run_solve(pipeline: StereoPipeline, reader: PairReader, sequence: bool | None = None, mesh: bool = False,
+              progress: Callable[[int, int], None] | None = None) -> Iterator[dict]:
+    """Solve every pair of ``reader`` with ``pipeline``: exactly one record per pair.
+
+    ``sequence``: track pairs as a video (the trackers follow the face from frame to frame);
+    default: videos yes, images no (each pair is tracked afresh). A pair whose calibration does
+    not fit its images, or that cannot be read, gives a record with ``ok`` false and the reason.
+    """
+    sequence = reader.kind == "video" if sequence is None else sequence
+    base_calib = pipeline.calib
+    fitted: dict[tuple[int, int], StereoCalibration | str] = {}
+    n = len(reader)
+    for k, pair in enumerate(reader):
+        if progress:
+            progress(k, n)
+        img = pair.left if pair.left is not None else pair.right
+        if img is not None:
+            size = (img.shape[1], img.shape[0])
+            if size not in fitted:
+                try:
+                    fitted[size] = fit_calibration(base_calib, size)
+                except InputError as e:
+                    fitted[size] = str(e)
+            c = fitted[size]
+            if isinstance(c, str):
+                yield _failed(pair, c)
+                continue
+            if c is not pipeline.calib:
+                pipeline.calib = c
+        if pair.left is not None and pair.right is not None and pair.left.shape != pair.right.shape:
+            yield _failed(pair, f"left image {pair.left.shape[1]}x{pair.left.shape[0]} and right image "
+                                f"{pair.right.shape[1]}x{pair.right.shape[0]} differ in size")
+            continue
+        if not sequence:
+            for tr in pipeline.trackers:
+                tr.reset()
+        res = pipeline.process(pair.left, pair.right, pair.t)
+        if pair.problems and not res.reason:
+            res.reason = "; ".join(pair.problems)
+        elif pair.problems:
+            res.reason = "; ".join(pair.problems) + "; " + res.reason
+        yield solve_record(pair.index, res, pair.names, mesh)
+    if progress:
+        progress(n, n)
+
+
+def _failed(pair: Pair, reason: str) -> dict:
+    res = FrameResult(False, pair.t, reason=reason)
+    return solve_record(pair.index, res, pair.names)
+
+
+class Progress:
+    """A progress line on stderr: redrawn in place on a terminal, a line every few seconds
+    otherwise."""
+
+    def __init__(self, label: str, stream=None, every_s: float = 5.0):
+        self.label, self.stream, self.every_s = label, stream or sys.stderr, every_s
+        self.t0 = time.monotonic()
+        self._last = 0.0
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+
+    def __call__(self, k: int, n: int) -> None:
+        now = time.monotonic()
+        final = k >= n
+        if not final and now - self._last < (0.2 if self.tty else self.every_s):
+            return
+        self._last = now
+        el = now - self.t0
+        rate = k / el if el > 0 else 0.0
+        if n:
+            bar = "#" * int(30 * k / n)
+            left = f", {max(0.0, (n - k) / rate):.0f} s left" if rate > 0 and not final else ""
+            line = f"{self.label}: [{bar:30s}] {k}/{n} ({rate:.1f}/s{left})"
+        else:
+            line = f"{self.label}: {k} ({rate:.1f}/s)"
+        if self.tty:
+            self.stream.write("\r" + line + ("\n" if final else ""))
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+
+# -- tracking only (ez3d track) --------------------------------------------------------------
+def track_sources(paths: list[str]) -> Iterator[tuple[str, int, np.ndarray | None, bool]]:
+    """``(source, frame, rgb image or None, new_sequence)`` for images, folders of images, globs
+    and videos; ``new_sequence`` is true where the tracker must start afresh."""
+    for spec in paths:
+        if is_video(spec):
+            cap = cv2.VideoCapture(spec)
+            if not cap.isOpened():
+                yield spec, 0, None, True
+                continue
+            i = 0
+            try:
+                while True:
+                    ok, im = cap.read()
+                    if not ok or im is None:
+                        break
+                    yield spec, i, cv2.cvtColor(im, cv2.COLOR_BGR2RGB), i == 0
+                    i += 1
+            finally:
+                cap.release()
+            continue
+        files = image_list(spec)
+        if not files:
+            yield spec, 0, None, True
+        for f in files:
+            im = cv2.imread(f, cv2.IMREAD_COLOR)
+            yield f, 0, None if im is None else cv2.cvtColor(im, cv2.COLOR_BGR2RGB), True
