@@ -10,8 +10,8 @@ Board specs (:func:`parse_board`):
 
 The procedure (:func:`calibrate_stereo`):
 
-1. find the board in every image (chessboards: OpenCV's sector-based detector with its
-   accuracy option, falling back to the classic detector + ``cornerSubPix``); a ChArUco view keeps the
+1. find the board in every image (chessboards: located by the classic detector, measured by
+   the sector-based one with its accuracy option, see :func:`detect`); a ChArUco view keeps the
    corners seen in both images of the pair;
 2. calibrate each camera alone from every view in which it found the board, dropping views whose
    reprojection RMS is an outlier (one at a time, re-fitting after each);
@@ -186,26 +186,65 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     return g
 
 
-def detect(board: Board, gray: np.ndarray) -> Detection | None:
+def detect(board: Board, gray: np.ndarray, thorough: bool = True) -> Detection | None:
     """Find ``board`` in a grey image ``(H, W) uint8``; None when it is not (fully) seen.
 
-    Chessboards must be seen whole; ChArUco boards need at least 6 corners.
+    Chessboards must be seen whole; ChArUco boards need at least 6 corners. A chessboard is
+    first located by the classic detector on a copy at most 640 px wide (a few ms), then its
+    corners are measured by the sector-based detector (its accuracy option) on a crop around it;
+    ``thorough`` also runs the sector-based detector on the whole image when the quick look
+    finds nothing (it sees boards the classic one misses, at ≈0.5 s per megapixel; live grabbing
+    skips it).
     """
     if board.kind == "charuco":
         return _detect_charuco(board, gray)
     pattern = board.inner
-    ok, c = cv2.findChessboardCornersSB(gray, pattern, flags=cv2.CALIB_CB_ACCURACY)
-    if not ok:
-        ok, c = cv2.findChessboardCornersSB(gray, pattern, flags=cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY)
-    if not ok:
-        ok, c = cv2.findChessboardCorners(gray, pattern, flags=cv2.CALIB_CB_ADAPTIVE_THRESH
-                                          | cv2.CALIB_CB_NORMALIZE_IMAGE)
+    c = _locate(gray, pattern)
+    if c is not None:
+        fine = _measure_in_crop(gray, pattern, c)
+        if fine is None:                       # the sector detector disagrees: classic + sub-pixel
+            win = max(3, min(11, int(_min_spacing(c) / 2.5)))
+            fine = cv2.cornerSubPix(gray, c.reshape(-1, 1, 2).astype(np.float32), (win, win), (-1, -1),
+                                    _SUBPIX).reshape(-1, 2)
+        c = fine
+    elif thorough:
+        ok, sb = cv2.findChessboardCornersSB(gray, pattern, flags=cv2.CALIB_CB_ACCURACY)
         if not ok:
             return None
-        win = max(3, min(11, int(_min_spacing(c.reshape(-1, 2)) / 2.5)))
-        c = cv2.cornerSubPix(gray, c, (win, win), (-1, -1), _SUBPIX)
-    c = c.reshape(-1, 2).astype(np.float32)
+        c = sb.reshape(-1, 2)
+    else:
+        return None
+    c = c.astype(np.float32)
     return Detection(np.arange(len(c), dtype=np.int32), _canonical_order(c, pattern))
+
+
+def _locate(gray: np.ndarray, pattern: tuple[int, int]) -> np.ndarray | None:
+    """Rough corners ``(N, 2)`` (full-resolution pixels) from the classic detector on a small copy."""
+    s = min(1.0, 640.0 / max(gray.shape))
+    small = gray if s == 1.0 else cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+    ok, c = cv2.findChessboardCorners(small, pattern, flags=cv2.CALIB_CB_ADAPTIVE_THRESH
+                                      | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK)
+    if not ok:
+        return None
+    return (c.reshape(-1, 2).astype(np.float64) + 0.5) / s - 0.5
+
+
+def _measure_in_crop(gray: np.ndarray, pattern: tuple[int, int], rough: np.ndarray) -> np.ndarray | None:
+    """The sector-based detector's corners in a crop around ``rough`` corners, or None when it
+    does not find the same board there."""
+    h, w = gray.shape
+    m = 2.0 * _min_spacing(rough) + 8
+    x0, y0 = (max(0, int(v - m)) for v in rough.min(axis=0))
+    x1, y1 = (int(v + m) for v in rough.max(axis=0))
+    x1, y1 = min(w, x1), min(h, y1)
+    ok, c = cv2.findChessboardCornersSB(np.ascontiguousarray(gray[y0:y1, x0:x1]), pattern,
+                                        flags=cv2.CALIB_CB_ACCURACY)
+    if not ok:
+        return None
+    c = c.reshape(-1, 2).astype(np.float64) + [x0, y0]
+    # the same corners, whatever numbering each detector chose
+    d = min(np.abs(c - rough).max(), np.abs(c[::-1] - rough).max())
+    return c if d < 0.5 * _min_spacing(rough) else None
 
 
 def detect_all(board: Board, images: Sequence[np.ndarray | Detection | None]) -> list[Detection | None]:

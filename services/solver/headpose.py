@@ -212,9 +212,9 @@ def matrix_from_quaternion(q) -> np.ndarray:
 
 
 def angle_deg(R1: np.ndarray, R2: np.ndarray) -> float:
-    """Angle of the rotation between two rotation matrices, in degrees."""
-    c = (np.trace(R1.T @ R2) - 1) / 2
-    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+    """Angle of the rotation between two rotation matrices, in degrees (accurate near zero)."""
+    q = quaternion_from_matrix(R1.T @ R2)
+    return float(np.degrees(2 * np.arctan2(np.linalg.norm(q[:3]), abs(q[3]))))
 
 
 def _rodrigues(w: np.ndarray) -> np.ndarray:

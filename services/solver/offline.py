@@ -16,6 +16,7 @@ per-point reprojection errors), ``source`` (the two file names, for images), and
 from __future__ import annotations
 
 import glob
+import logging
 import math
 import os
 import re
@@ -32,6 +33,7 @@ from ez3d.shared.calibfile import StereoCalibration
 from .calibration import natural_key
 from .pipeline import FrameResult, StereoPipeline
 
+log = logging.getLogger("ez3d.solver.offline")
 IMAGE_EXT = (".jpg", ".jpeg", ".png", ".bmp", ".ppm", ".pgm", ".tif", ".tiff", ".webp")
 VIDEO_EXT = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".wmv")
 
@@ -252,7 +254,12 @@ def run_solve(pipeline: StereoPipeline, reader: PairReader, sequence: bool | Non
         if not sequence:
             for tr in pipeline.trackers:
                 tr.reset()
-        res = pipeline.process(pair.left, pair.right, pair.t)
+        try:
+            res = pipeline.process(pair.left, pair.right, pair.t)
+        except Exception as e:                 # one bad frame never ends the take
+            log.exception("frame %d failed", pair.index)
+            yield _failed(pair, f"error: {type(e).__name__}: {e}")
+            continue
         if pair.problems and not res.reason:
             res.reason = "; ".join(pair.problems)
         elif pair.problems:
@@ -325,3 +332,41 @@ def track_sources(paths: list[str]) -> Iterator[tuple[str, int, np.ndarray | Non
         for f in files:
             im = cv2.imread(f, cv2.IMREAD_COLOR)
             yield f, 0, None if im is None else cv2.cvtColor(im, cv2.COLOR_BGR2RGB), True
+
+
+def track_still(tracker, image: np.ndarray, t: float = 0.0, zoom: bool = True):
+    """Track a still image afresh. When no face is found and ``zoom`` is on, look again in
+    overlapping square crops (half, a third, a quarter of the image's short side): the detector
+    misses faces smaller than about a tenth of the image. Landmarks come back in the whole
+    image's pixels; ``reason`` says which crop found the face."""
+    from .tracking import TrackResult, quality_of
+
+    tracker.reset()
+    r = tracker.predict(image, t)
+    if r.ok or not zoom:
+        return r
+    h, w = image.shape[:2]
+    for k in (2, 3, 4):
+        side = int(np.ceil(min(w, h) / k))
+        if side < 64:
+            break
+        step = max(1, side // 2)
+        xs = sorted({min(x, w - side) for x in range(0, w, step)})
+        ys = sorted({min(y, h - side) for y in range(0, h, step)})
+        for y0 in ys:
+            for x0 in xs:
+                # no reset needed: without a face the tracker runs its detector on every call
+                c = tracker.predict(np.ascontiguousarray(image[y0:y0 + side, x0:x0 + side]), t)
+                if not c.ok:
+                    continue
+                tracker.reset()
+                inside = np.mean((c.mesh[:, 0] > 1) & (c.mesh[:, 0] < side - 2) &
+                                 (c.mesh[:, 1] > 1) & (c.mesh[:, 1] < side - 2))
+                if inside < 0.98:                      # cut by the crop: look on
+                    continue
+                mesh = c.mesh.copy()
+                mesh[:, 0] += x0
+                mesh[:, 1] += y0
+                return TrackResult(True, quality_of(mesh, c.matrix, image.shape), mesh, c.scores, c.matrix,
+                                   reason=f"found in the {side}x{side} crop at ({x0}, {y0})")
+    return r

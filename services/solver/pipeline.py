@@ -149,7 +149,7 @@ class StereoPipeline:
         elif (rl.ok or rr.ok) and self._last_points68 is not None:
             inliers = None
             view = rl if rl.ok else rr
-            v68 = l68 if rl.ok else r68
+            v68 = landmarks68.to68(view.mesh)         # x, y px and the tracker's depth: 3D to fit
             s, R, tt = _similarity(v68[list(landmarks68.STABLE)].astype(float), self._last_points68[list(landmarks68.STABLE)])
             res.points68 = (s * v68.astype(float) @ R.T) + tt
             res.mesh3d = (s * view.mesh.astype(float) @ R.T) + tt

@@ -40,18 +40,18 @@ def board_texture(board: Board, px_per_square: int = PX_PER_SQUARE, margin_squar
 
 
 def pixel_rays(K: np.ndarray, D: np.ndarray, size: tuple[int, int], supersample: int = 2) -> np.ndarray:
-    """``(h·s · w·s, 3)`` rays (z = 1, camera frame) through the centres of the sub-pixels of a
-    ``supersample``-times finer grid, distortion removed."""
+    """``(h·s · w·s, 3) float32`` rays (z = 1, camera frame) through the centres of the
+    sub-pixels of a ``supersample``-times finer grid, distortion removed (exactly at the pixel
+    centres, bilinearly between them: the ray field is smooth)."""
     w, h = size
-    s = supersample
-    Ks = K.copy().astype(np.float64)
-    Ks[:2] *= s
-    Ks[0, 2] = K[0, 2] * s + (s - 1) / 2
-    Ks[1, 2] = K[1, 2] * s + (s - 1) / 2
-    uu, vv = np.meshgrid(np.arange(w * s, dtype=np.float64), np.arange(h * s, dtype=np.float64))
+    uu, vv = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
     pix = np.stack([uu.ravel(), vv.ravel()], axis=1).reshape(-1, 1, 2)
-    rays = cv2.undistortPoints(pix, Ks, D, criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10))
-    return np.concatenate([rays.reshape(-1, 2), np.ones((len(pix), 1))], axis=1)
+    n = cv2.undistortPoints(pix, K, D, criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10))
+    n = n.reshape(h, w, 2).astype(np.float32)
+    if supersample > 1:                      # resize samples at the sub-pixel centres
+        n = cv2.resize(n, (w * supersample, h * supersample), interpolation=cv2.INTER_LINEAR)
+    n = n.reshape(-1, 2)
+    return np.concatenate([n, np.ones((len(n), 1), np.float32)], axis=1)
 
 
 def render_board(board: Board, R_board: np.ndarray, t_board: np.ndarray, K: np.ndarray, D: np.ndarray,
@@ -67,18 +67,17 @@ def render_board(board: Board, R_board: np.ndarray, t_board: np.ndarray, K: np.n
         rays = pixel_rays(K, D, size, s)
     Rc = np.eye(3) if R is None else np.asarray(R, float)
     Tc = np.zeros(3) if T is None else np.asarray(T, float).ravel()
-    C = -Rc.T @ Tc                                             # camera centre, left frame
-    o = R_board.T @ (C - t_board)                              # in the board frame
-    d = rays @ (R_board.T @ Rc.T).T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lam = -o[2] / d[:, 2]
-    p = o[None, :2] + lam[:, None] * d[:, :2]
+    # board plane (X, Y, 1) → camera ray: G = [Rc R_b[:, :2] | Rc t_b + Tc]; invert it per pixel
+    G = np.column_stack([Rc @ R_board[:, :2], Rc @ t_board + Tc])
+    Gi = np.linalg.inv(G).astype(np.float32)
+    rx, ry = rays[:, 0].reshape(h * s, w * s), rays[:, 1].reshape(h * s, w * s)    # rays[:, 2] == 1
+    u0, u1, u2 = (Gi[i, 0] * rx + Gi[i, 1] * ry + Gi[i, 2] for i in range(3))
     tex, x0, y0 = board_texture(board)
-    k = PX_PER_SQUARE / board.square
-    mx = (x0 + p[:, 0] * k).astype(np.float32).reshape(h * s, w * s)
-    my = (y0 + p[:, 1] * k).astype(np.float32).reshape(h * s, w * s)
-    bad = ~np.isfinite(mx) | (lam.reshape(h * s, w * s) <= 0)
-    mx[bad], my[bad] = -1, -1
+    k = np.float32(PX_PER_SQUARE / board.square)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(u2 > 0, k / u2, np.float32(np.nan))                  # the plane behind: nothing
+        mx = np.nan_to_num(np.float32(x0) + u0 * inv, nan=-1.0)
+        my = np.nan_to_num(np.float32(y0) + u1 * inv, nan=-1.0)
     img = cv2.remap(tex, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=128)
     img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32)
     img = 40 + img * (180 / 255)                               # not pure black/white

@@ -1,57 +1,104 @@
-"""Synthetic truth for the geometry: known 3D points through known cameras."""
+"""Synthetic truth for the geometry: known 3D points through known cameras (with distortion and
+pixel noise), known head poses, known calibration files."""
+import json
+
 import numpy as np
 import pytest
 
-from ez3d.shared.calibfile import ideal_rig
-from ez3d.solver import headpose, triangulation as tri
+from ez3d.shared import calibfile
+from ez3d.shared.calibfile import CalibrationError, StereoCalibration, ideal_rig
+from ez3d.solver import headpose, landmarks68, synthetic, triangulation as tri
 
 
 def face_points(n=68, seed=0, z=60.0):
+    return synthetic.face_cloud(n, z, seed, centre_x=9.0)
+
+
+def views(calib, X, noise=0.0, seed=3):
     rng = np.random.default_rng(seed)
-    return np.column_stack([rng.uniform(-6, 6, n) + 9, rng.uniform(-8, 8, n), rng.uniform(-3, 3, n) + z])
+    pl = tri.project(X, calib.K1, calib.D1) + rng.normal(0, noise, (len(X), 2))
+    pr = tri.project(X, calib.K2, calib.D2, calib.R, calib.T) + rng.normal(0, noise, (len(X), 2))
+    return pl, pr
 
 
+@pytest.mark.parametrize("method", tri.METHODS)
 @pytest.mark.parametrize("dist", [(0, 0, 0, 0, 0), (-0.2, 0.08, 0.001, -0.002, 0.0)])
-def test_triangulation_recovers_known_points(dist):
+def test_triangulation_recovers_known_points(dist, method):
     calib = ideal_rig(distortion=dist, toe_in_deg=4.0)
     X = face_points()
-    pl = tri.project(X, calib.K1, calib.D1)
-    pr = tri.project(X, calib.K2, calib.D2, calib.R, calib.T)
-    t = tri.triangulate(calib, pl, pr)
-    assert np.abs(t.points - X).max() < 1e-6
-    assert t.rms_px < 1e-6
+    t = tri.triangulate(calib, *views(calib, X), method=method)
+    assert np.abs(t.points - X).max() < 1e-5
+    assert t.rms_px < 1e-5 and t.error_left.max() < 1e-5 and t.error_right.max() < 1e-5
 
 
-def test_triangulation_error_with_pixel_noise_is_as_predicted():
+def test_triangulation_on_an_imperfect_rig_with_strong_distortion():
+    calib = synthetic.rig(f=850.0, baseline=18.0, toe_in_deg=5.0, D1=(-0.35, 0.15, 0.001, -0.001, -0.03))
+    X = synthetic.face_cloud(200, 55.0, seed=4, centre_x=9.0)
+    t = tri.triangulate(calib, *views(calib, X))
+    assert np.abs(t.points - X).max() < 1e-5
+
+
+@pytest.mark.parametrize("z", [40.0, 60.0, 80.0])
+def test_depth_error_with_pixel_noise_is_as_predicted(z):
     calib = ideal_rig()
-    X = face_points(500)
-    rng = np.random.default_rng(3)
-    pl = tri.project(X, calib.K1, calib.D1) + rng.normal(0, 0.5, (500, 2))
-    pr = tri.project(X, calib.K2, calib.D2, calib.R, calib.T) + rng.normal(0, 0.5, (500, 2))
-    t = tri.triangulate(calib, pl, pr)
-    dz = np.abs(t.points[:, 2] - X[:, 2])
-    # depth error ≈ Z² / (f b) · σ_disparity  (σ_d = 0.5·√2 px)
-    predicted = 60 ** 2 / (850 * 18) * 0.5 * np.sqrt(2)
-    assert np.median(dz) == pytest.approx(0.674 * predicted, rel=0.25)
-    assert 0.2 < t.rms_px < 0.6
+    X = face_points(2000, z=z)
+    t = tri.triangulate(calib, *views(calib, X, noise=0.5))
+    dz = t.points[:, 2] - X[:, 2]
+    predicted = synthetic.predicted_depth_sigma(z, 850.0, 18.0, 0.5)
+    assert np.std(dz) == pytest.approx(predicted, rel=0.1)
+    assert abs(np.mean(dz)) < 0.1 * predicted
+    assert 0.25 < t.rms_px < 0.45               # ≈ σ·√(π/2)/√2: half the noise is epipolar
 
 
-def test_inconsistent_pair_shows_in_reprojection_error():
+def test_optimal_correction_is_no_worse_than_dlt_under_noise():
+    calib = synthetic.rig(f=850.0, baseline=18.0, toe_in_deg=4.0)
+    X = synthetic.face_cloud(1000, 60.0, seed=5, centre_x=9.0)
+    pl, pr = views(calib, X, noise=0.7)
+    e = {m: np.sqrt(np.mean(np.sum((tri.triangulate(calib, pl, pr, m).points - X) ** 2, axis=1)))
+         for m in tri.METHODS}
+    assert e["optimal"] <= e["dlt"] * 1.02
+
+
+def test_parallel_model_matches_full_model_on_an_ideal_rig_and_is_biased_on_a_real_one():
     calib = ideal_rig()
     X = face_points()
-    pl = tri.project(X, calib.K1, calib.D1)
-    pr = tri.project(X, calib.K2, calib.D2, calib.R, calib.T) + np.array([0.0, 12.0])   # vertical offset
-    assert tri.triangulate(calib, pl, pr).rms_px > 4
-
-
-def test_parallel_model_matches_full_model_on_an_ideal_rig():
-    calib = ideal_rig()
-    X = face_points()
-    pl = tri.project(X, calib.K1, calib.D1)
-    pr = tri.project(X, calib.K2, calib.D2, calib.R, calib.T)
+    pl, pr = views(calib, X)
     c = calib.K1[:2, 2]
-    P = tri.triangulate_parallel(pl, pr, 850.0, 850.0, 18.0, c, c)
-    assert np.abs(P - X).max() < 1e-6
+    np.testing.assert_allclose(tri.triangulate_parallel(pl, pr, 850.0, 850.0, 18.0, c, c), X, atol=1e-6)
+    np.testing.assert_allclose(tri.Triangulator("parallel")(calib, pl, pr).points, X, atol=1e-6)
+    toed = ideal_rig(toe_in_deg=3.0)
+    pl, pr = views(toed, X)
+    par = tri.Triangulator("parallel")(toed, pl, pr)
+    full = tri.Triangulator("full")(toed, pl, pr)
+    assert np.abs(full.points - X).max() < 1e-6
+    assert np.abs(par.points[:, 2] - X[:, 2]).mean() > 3.0     # cm: the thesis' model ignores the toe-in
+
+
+def test_a_vertically_offset_pair_is_inconsistent_and_a_few_bad_points_are_masked():
+    calib = ideal_rig()
+    X = face_points(478, seed=1)
+    pl, pr = views(calib, X, noise=0.3)
+    good = tri.triangulate(calib, pl, pr)
+    q = good.assess()
+    assert q.consistent and q.inlier_fraction > 0.95 and q.reason == ""
+    bad_pts = pr.copy()
+    bad_pts[:20] += [0.0, 15.0]                                  # 20 points tracked badly in one view
+    t = tri.triangulate(calib, pl, bad_pts)
+    q = t.assess()
+    assert q.consistent, q.reason                               # the median is not fooled
+    assert not q.inliers[:20].any() and q.inliers[20:].mean() > 0.95
+    shifted = tri.triangulate(calib, pl, pr + [0.0, 12.0])      # the whole right view off: out of sync
+    q = shifted.assess()
+    assert not q.consistent and "inconsistent pair" in q.reason
+    behind = tri.triangulate(calib, pl, pr)
+    behind.points[:, 2] *= -1
+    assert "behind" in behind.assess().reason
+
+
+# -- head pose -------------------------------------------------------------------------------
+def rotation(deg_xyz):
+    import cv2
+    return cv2.Rodrigues(np.radians(np.asarray(deg_xyz, float)))[0]
 
 
 def test_kabsch_recovers_a_known_pose():
@@ -65,3 +112,140 @@ def test_kabsch_recovers_a_known_pose():
     q = headpose.quaternion_from_matrix(R)
     np.testing.assert_allclose(headpose.matrix_from_quaternion(q), R, atol=1e-12)
     assert q[3] >= 0
+
+
+def test_robust_kabsch_ignores_outliers_that_break_plain_kabsch():
+    rng = np.random.default_rng(7)
+    src = rng.normal(size=(40, 3)) * 4
+    R, t = rotation([10, -25, 5]), np.array([3.0, 2.0, 55.0])
+    dst = src @ R.T + t + rng.normal(0, 0.02, src.shape)
+    dst[:8] += rng.normal(0, 3.0, (8, 3))                        # 20 % gross errors
+    assert headpose.angle_deg(headpose.kabsch(src, dst).R, R) > 1.0
+    p = headpose.robust_kabsch(src, dst)
+    assert headpose.angle_deg(p.R, R) < 0.3
+    assert np.linalg.norm(p.t - t) < 0.1
+    assert 0.7 < p.inlier_fraction < 0.85
+
+
+def test_head_frame_of_a_frontal_face_is_the_identity_and_poses_come_back():
+    neutral = synthetic.face_cloud(68, 60.0, seed=3)
+    neutral[36], neutral[45] = [1.0, 0.0, 60.0], [11.0, 0.0, 60.0]      # eye corners level
+    neutral[27], neutral[8] = [6.0, 0.0, 60.0], [6.0, 12.0, 60.0]       # nose bridge above the chin
+    model = headpose.HeadModel.from_neutral(neutral)
+    p0 = model.solve(neutral)
+    assert headpose.angle_deg(p0.R, np.eye(3)) < 1e-6
+    R = rotation([5, 30, -10])
+    moved = p0.to_camera(model.points68 @ R.T)                   # the head turned about its own origin
+    p = model.solve(moved)
+    assert headpose.angle_deg(p.R, R) < 1e-6
+    np.testing.assert_allclose(p.t, p0.t, atol=1e-9)
+    np.testing.assert_allclose(p.to_head(moved), model.points68, atol=1e-9)     # expression frame
+
+
+def test_reprojection_refinement_beats_kabsch_on_noisy_stereo_points():
+    """Depth noise of triangulated points is many times the lateral noise; fitting the pixels of
+    both views weighs them right."""
+    calib = synthetic.rig(f=850.0, baseline=14.0, toe_in_deg=3.0)
+    rng = np.random.default_rng(11)
+    model_pts = rng.normal(size=(27, 3)) * [4.0, 4.0, 2.0]
+    errs = {"kabsch": [], "refined": []}
+    for k in range(12):
+        R, t = rotation(rng.uniform(-20, 20, 3)), np.array([7.0, 0.0, 60.0]) + rng.normal(0, 2, 3)
+        X = model_pts @ R.T + t
+        pl, pr = views(calib, X, noise=0.8, seed=100 + k)
+        tr = tri.triangulate(calib, pl, pr).points
+        p = headpose.robust_kabsch(model_pts, tr)
+        r = headpose.refine_stereo(p, model_pts, [(lambda Y: tri.project(Y, calib.K1, calib.D1), pl),
+                                                  (lambda Y: tri.project(Y, calib.K2, calib.D2, calib.R, calib.T), pr)])
+        errs["kabsch"].append(headpose.angle_deg(p.R, R))
+        errs["refined"].append(headpose.angle_deg(r.R, R))
+        assert np.isfinite(r.rms_px) and r.rms_px < 1.5
+    assert np.mean(errs["refined"]) < 0.7 * np.mean(errs["kabsch"]), errs
+
+
+def test_head_model_uses_the_mesh_and_its_pixels():
+    calib = synthetic.rig(f=850.0, baseline=14.0)
+    rng = np.random.default_rng(5)
+    mesh = np.column_stack([rng.uniform(-7, 7, 478), rng.uniform(-9, 9, 478), rng.uniform(-3, 3, 478)])
+    mesh += [7.0, 0.0, 60.0]
+    pts68 = landmarks68.to68(mesh)
+    model = headpose.HeadModel.from_neutral(pts68, mesh)
+    p0 = model.solve(pts68, mesh)
+    R = rotation([0, 15, 0])
+    new_mesh = p0.to_camera(model.mesh @ R.T)
+    pl, pr = views(calib, new_mesh)
+    vs = [(lambda Y: tri.project(Y, calib.K1, calib.D1), pl),
+          (lambda Y: tri.project(Y, calib.K2, calib.D2, calib.R, calib.T), pr)]
+    p = model.solve(landmarks68.to68(new_mesh), new_mesh, vs)
+    assert headpose.angle_deg(p.R, p0.R @ R) < 1e-4
+    p68 = model.solve(landmarks68.to68(new_mesh), None, vs)     # no mesh: the 68 points' pixels
+    assert headpose.angle_deg(p68.R, p0.R @ R) < 1e-4
+
+
+# -- the 68-point mapping -----------------------------------------------------------------
+def test_mapping_is_a_fixed_affine_combination_of_mesh_vertices():
+    M = landmarks68.MAPPING
+    assert M.shape == (68, 478) and (M >= 0).all()
+    np.testing.assert_allclose(M.sum(axis=1), 1.0, atol=1e-6)
+    # affine: it commutes with rigid motion, so pixels and 3D map alike
+    mesh = synthetic.face_cloud(478, 60.0, seed=2)
+    R, t = rotation([10, 20, 30]), np.array([1.0, 2.0, 3.0])
+    np.testing.assert_allclose(landmarks68.to68(mesh @ R.T + t), landmarks68.to68(mesh) @ R.T + t, atol=1e-4)
+
+
+# -- the calibration file --------------------------------------------------------------------
+def good_dict():
+    return synthetic.rig().to_dict()
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d.update(version=2), "version"),
+    (lambda d: d.pop("T"), "lacks T"),
+    (lambda d: d.update(K1=[[1, 0], [0, 1]]), "K1 has shape"),
+    (lambda d: d.update(K2=[[0, 0, 1], [0, 500, 1], [0, 0, 1]]), "not a camera matrix"),
+    (lambda d: d.update(D1=[0.1, 0.2, 0.3]), "coefficients"),
+    (lambda d: d.update(R=[[1, 0, 0], [0, 1, 0], [0, 0, 2]]), "not a rotation"),
+    (lambda d: d.update(T=[0, 0, 0]), "no baseline"),
+    (lambda d: d.update(T=["a", 0, 0]), "not numeric"),
+    (lambda d: d.update(image_size=[640]), "image_size"),
+    (lambda d: d.update(image_size=[640.5, 480]), "image_size"),
+    (lambda d: d.update(rms=-1), "rms"),
+    (lambda d: d.update(views_used="many"), "views_used"),
+    (lambda d: d.update(P1=[[1, 0, 0], [0, 1, 0], [0, 0, 1]]), "P1 has shape"),
+])
+def test_bad_calibration_files_are_refused_with_the_reason(change, message):
+    d = good_dict()
+    change(d)
+    with pytest.raises(CalibrationError, match=message):
+        StereoCalibration.from_dict(d)
+
+
+def test_calibration_file_round_trip_nan_and_size(tmp_path):
+    c = synthetic.rig()
+    c.extra.update(R1=np.eye(3), board={"kind": "chessboard"}, unit="cm")
+    p = calibfile.save(tmp_path / "rig.json", c)
+    back = calibfile.load(p)
+    np.testing.assert_allclose(back.K2, c.K2)
+    np.testing.assert_allclose(back.T, c.T)
+    assert back.extra["board"] == {"kind": "chessboard"} and back.extra["R1"].shape == (3, 3)
+    assert not list(tmp_path.glob(".*.tmp"))                       # the temp file was renamed
+    with pytest.raises(CalibrationError, match="NaN"):
+        calibfile.loads(p.read_text().replace(str(c.T[0]), "NaN", 1))
+    with pytest.raises(CalibrationError, match="not JSON"):
+        calibfile.loads(b"{")
+    with pytest.raises(CalibrationError, match="too large"):
+        calibfile.loads(b" " * (calibfile.MAX_FILE_BYTES + 1))
+    with pytest.raises(CalibrationError, match="cannot read"):
+        calibfile.load(tmp_path / "missing.json")
+    json.loads(p.read_text())
+
+
+def test_scaled_calibration_projects_resized_images():
+    c = synthetic.rig(size=(1280, 960))
+    X = synthetic.face_cloud(50, 60.0, seed=1)
+    half = c.scaled_to((640, 480))
+    full_px = tri.project(X, c.K1, c.D1)
+    half_px = tri.project(X, half.K1, half.D1)
+    np.testing.assert_allclose(half_px, (full_px + 0.5) / 2 - 0.5, atol=1e-9)
+    np.testing.assert_allclose(tri.triangulate(half, half_px, tri.project(X, half.K2, half.D2, half.R, half.T)).points,
+                               X, atol=1e-6)
