@@ -86,13 +86,18 @@ def run(args) -> int:
         if args.live < C.MIN_VIEWS:
             return _fail(f"--live needs at least {C.MIN_VIEWS} pairs")
         from ez3d.solver.livecalib import GrabError, grab_board_pairs
+        from ez3d.shared import keys
         s = settings_from(S.SolverSettings, args)
+        try:
+            cv = keys.for_settings(s, "tools")
+            curve = cv.as_client("capture") if cv else None
+        except keys.KeysError as e:
+            return _fail(str(e))
         print(f"grabbing {args.live} pairs with the board from {s.frames_connect} "
               f"(move the board between pairs; {args.timeout:.0f} s at most)", file=sys.stderr)
         try:
             grab = grab_board_pairs(s.frames_connect, board, args.live, timeout_s=args.timeout,
-                                    min_interval_s=args.interval, progress=_progress,
-                                    curve=None)
+                                    min_interval_s=args.interval, progress=_progress, curve=curve)
         except GrabError as e:
             return _fail(str(e), 1)
         if args.save_pairs:

@@ -253,10 +253,18 @@ def _live_job(raw: bytes, settings):
             raise _bad(422, f'"{k}" must be a number in {lo:g}..{hi:g}')
         opts[k] = float(v)
 
+    from ez3d.shared import keys
+
+    try:
+        cv = keys.for_settings(settings, "solver")
+        curve = cv.as_client("capture") if cv else None
+    except keys.KeysError as e:
+        raise _bad(422, f"cannot reach the frames: {e}") from None
+
     def job():
         try:
             g = grab_board_pairs(settings.frames_connect, board, n, timeout_s=opts["timeout_s"],
-                                 min_interval_s=opts["interval_s"])
+                                 min_interval_s=opts["interval_s"], curve=curve)
             res = calibrate_stereo(board, g.left, g.right, g.names, image_size=g.image_size)
         except (GrabError, CalibrationFailed) as e:
             raise _bad(422, str(e)) from None
