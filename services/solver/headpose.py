@@ -259,7 +259,7 @@ def refine_stereo(pose: Pose, model: np.ndarray, views, weights: np.ndarray | No
         step, *_ = np.linalg.lstsq(J * sw[:, None], -r * sw, rcond=None)
         R, t = _rodrigues(step[:3]) @ R, t + step[3:]
         r = residuals(R, t)
-        if np.linalg.norm(step) < 1e-9:
+        if np.linalg.norm(step) < 1e-7:          # rad and cm: far below the noise
             break
     res = np.linalg.norm(r.reshape(n_views, -1, 2), axis=2)
     rms_cm = float(np.sqrt(np.mean(np.sum((model @ R.T + t - pose.to_camera(model)) ** 2, axis=1))))
