@@ -7,6 +7,10 @@ images (paired in natural sort order, or by the frame number in their names with
 ``Left_1093`` ↔ ``Middle_1090``). Images are independent moments (each tracker starts afresh, as
 for a still photo) unless ``sequence=True``; video frames are a sequence.
 
+Two stages, so a take can be solved twice without tracking it twice: :func:`track_pairs`
+(both views of each pair through the pipeline's trackers) and :func:`solve_tracked_pairs` (the
+pipeline's per-frame solve); :func:`run_solve` streams one into the other.
+
 Records (:func:`solve_record`): ``frame``, ``ok``, ``quality`` [left, right], ``reprojection_px``,
 ``landmarks3d`` (68 × [x, y, z] cm, left camera frame, or null), ``head`` {q, t}, ``distances``
 {pose: cm}, ``weights`` {ARKit name: value}, plus ``reason``, ``mono``, ``errors_px`` (68
@@ -28,10 +32,9 @@ from typing import Callable, Iterator
 import cv2
 import numpy as np
 
-from ez3d.shared.calibfile import StereoCalibration
-
 from .calibration import natural_key
 from .pipeline import FrameResult, StereoPipeline
+from .tracking import TrackResult
 
 log = logging.getLogger("ez3d.solver.offline")
 IMAGE_EXT = (".jpg", ".jpeg", ".png", ".bmp", ".ppm", ".pgm", ".tif", ".tiff", ".webp")
@@ -173,20 +176,6 @@ class PairReader:
                 c.release()
 
 
-# -- the calibration's image size ------------------------------------------------------------
-def fit_calibration(calib: StereoCalibration, size: tuple[int, int]) -> StereoCalibration:
-    """``calib`` for images of ``size`` (w, h): unchanged when it matches, scaled when the
-    images are the calibrated ones resized (same aspect ratio); :class:`InputError` otherwise."""
-    w0, h0 = calib.image_size
-    w, h = size
-    if (w, h) == (w0, h0):
-        return calib
-    if abs(w / w0 - h / h0) > 0.01 * (w / w0):
-        raise InputError(f"images are {w}x{h} but the calibration is for {w0}x{h0} (another aspect ratio: "
-                         "calibrate at this size)")
-    return calib.scaled_to(size)
-
-
 # -- solving ---------------------------------------------------------------------------------
 def _r(x, nd=4):
     if x is None:
@@ -218,60 +207,82 @@ def solve_record(index: int, res: FrameResult, names=None, mesh: bool = False) -
     return rec
 
 
-def run_solve(pipeline: StereoPipeline, reader: PairReader, sequence: bool | None = None, mesh: bool = False,
-              progress: Callable[[int, int], None] | None = None) -> Iterator[dict]:
-    """Solve every pair of ``reader`` with ``pipeline``: exactly one record per pair.
+@dataclass
+class Tracked:
+    """One pair after tracking: what :func:`solve_tracked_pairs` needs (the images are gone).
+    ``error``: why the pair cannot be solved (sizes differ, an image could not be read...)."""
+
+    index: int
+    t: float
+    names: tuple[str, str] | None
+    size: tuple[int, int] | None
+    left: TrackResult | None = None
+    right: TrackResult | None = None
+    problems: list[str] = field(default_factory=list)
+    error: str = ""
+    track_ms: float = 0.0
+
+
+def track_pairs(pipeline: StereoPipeline, reader: PairReader, sequence: bool | None = None,
+                progress: Callable[[int, int], None] | None = None) -> Iterator[Tracked]:
+    """Stage 1: track both views of every pair with the pipeline's trackers.
 
     ``sequence``: track pairs as a video (the trackers follow the face from frame to frame);
-    default: videos yes, images no (each pair is tracked afresh). A pair whose calibration does
-    not fit its images, or that cannot be read, gives a record with ``ok`` false and the reason.
+    default: videos yes, images no (each pair is tracked afresh). Keep the results (``list``) to
+    solve a take twice without tracking it twice (e.g. a first pass to calibrate expressions).
     """
     sequence = reader.kind == "video" if sequence is None else sequence
-    base_calib = pipeline.calib
-    fitted: dict[tuple[int, int], StereoCalibration | str] = {}
     n = len(reader)
     for k, pair in enumerate(reader):
         if progress:
             progress(k, n)
         img = pair.left if pair.left is not None else pair.right
-        if img is not None:
-            size = (img.shape[1], img.shape[0])
-            if size not in fitted:
-                try:
-                    fitted[size] = fit_calibration(base_calib, size)
-                except InputError as e:
-                    fitted[size] = str(e)
-            c = fitted[size]
-            if isinstance(c, str):
-                yield _failed(pair, c)
-                continue
-            if c is not pipeline.calib:
-                pipeline.calib = c
+        tr = Tracked(pair.index, pair.t, pair.names, None if img is None else (img.shape[1], img.shape[0]),
+                     problems=list(pair.problems))
         if pair.left is not None and pair.right is not None and pair.left.shape != pair.right.shape:
-            yield _failed(pair, f"left image {pair.left.shape[1]}x{pair.left.shape[0]} and right image "
-                                f"{pair.right.shape[1]}x{pair.right.shape[0]} differ in size")
-            continue
-        if not sequence:
-            for tr in pipeline.trackers:
-                tr.reset()
-        try:
-            res = pipeline.process(pair.left, pair.right, pair.t)
-        except Exception as e:                 # one bad frame never ends the take
-            log.exception("frame %d failed", pair.index)
-            yield _failed(pair, f"error: {type(e).__name__}: {e}")
-            continue
-        if pair.problems and not res.reason:
-            res.reason = "; ".join(pair.problems)
-        elif pair.problems:
-            res.reason = "; ".join(pair.problems) + "; " + res.reason
-        yield solve_record(pair.index, res, pair.names, mesh)
+            tr.error = (f"left image {pair.left.shape[1]}x{pair.left.shape[0]} and right image "
+                        f"{pair.right.shape[1]}x{pair.right.shape[0]} differ in size")
+        else:
+            if not sequence:
+                for t in pipeline.trackers:
+                    t.reset()
+            t0 = time.perf_counter()
+            try:
+                tr.left, tr.right = pipeline.track(pair.left, pair.right, pair.t)
+            except Exception as e:             # one bad frame never ends the take
+                log.exception("frame %d failed", pair.index)
+                tr.error = f"error: {type(e).__name__}: {e}"
+            tr.track_ms = (time.perf_counter() - t0) * 1000
+        yield tr
     if progress:
         progress(n, n)
 
 
-def _failed(pair: Pair, reason: str) -> dict:
-    res = FrameResult(False, pair.t, reason=reason)
-    return solve_record(pair.index, res, pair.names)
+def solve_tracked_pairs(pipeline: StereoPipeline, tracked, mesh: bool = False) -> Iterator[dict]:
+    """Stage 2: the pipeline's per-frame solve of each :class:`Tracked` pair, one record each. A
+    pair whose calibration does not fit its images (another aspect ratio; resized images get a
+    scaled calibration) or that could not be tracked gives a record with ``ok`` false and the
+    reason."""
+    for tr in tracked:
+        reason = tr.error or (pipeline.fit_calibration(tr.size) if tr.size else "")
+        if reason or tr.left is None or tr.right is None:
+            res = FrameResult(False, tr.t, reason=reason or "not tracked")
+        else:
+            try:
+                res = pipeline.solve_tracked(tr.left, tr.right, tr.t, {"track": tr.track_ms})
+            except Exception as e:
+                log.exception("frame %d failed", tr.index)
+                res = FrameResult(False, tr.t, reason=f"error: {type(e).__name__}: {e}")
+        if tr.problems:
+            res.reason = "; ".join(tr.problems + ([res.reason] if res.reason else []))
+        yield solve_record(tr.index, res, tr.names, mesh)
+
+
+def run_solve(pipeline: StereoPipeline, reader: PairReader, sequence: bool | None = None, mesh: bool = False,
+              progress: Callable[[int, int], None] | None = None) -> Iterator[dict]:
+    """Track and solve every pair of ``reader`` with ``pipeline``, streaming: exactly one
+    record per pair (:func:`track_pairs`, then :func:`solve_tracked_pairs`)."""
+    return solve_tracked_pairs(pipeline, track_pairs(pipeline, reader, sequence, progress), mesh)
 
 
 class Progress:

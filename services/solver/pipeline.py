@@ -77,6 +77,7 @@ class StereoPipeline:
         # geometry (triangulation model, consistency limit: median reprojection px; head model)
         self.triangulator = triangulator or triangulation.Triangulator(max_median_px=max_reprojection_px)
         self.head: headpose.HeadModel | None = None
+        self._calib_base = self._calib_scaled = None     # the calibration as given, and resized
         self.bank = bank or FilterBank()
         self.table = dict(table or expressions.TABLE_4_5)
         self.neutral_after_s = neutral_after_s
@@ -93,6 +94,23 @@ class StereoPipeline:
     def set_calibration(self, calib: StereoCalibration) -> None:
         self.calib = calib
         self.head = None
+
+    def fit_calibration(self, image) -> str:
+        """Use the calibration for this image's size, an image or ``(w, h)`` (geometry): scaled
+        when the frames are the calibrated ones resized; returns a reason (and keeps the
+        calibration) when the aspect ratio differs, "" when all is well."""
+        if image is None:
+            return ""
+        size = tuple(int(v) for v in image) if isinstance(image, tuple) else (int(image.shape[1]), int(image.shape[0]))
+        if size == tuple(self.calib.image_size):
+            return ""
+        base = self._calib_base if self.calib is self._calib_scaled else self.calib
+        w0, h0 = base.image_size
+        if abs(size[0] / w0 - size[1] / h0) > 0.01 * size[0] / w0:
+            return f"frames are {size[0]}x{size[1]}, the calibration is for {w0}x{h0}: calibrate at this size"
+        self._calib_base = base
+        self.calib = self._calib_scaled = base if size == tuple(base.image_size) else base.scaled_to(size)
+        return ""
 
     def set_neutral(self, points68: np.ndarray, mesh: np.ndarray | None = None) -> None:
         """Use ``points68`` (and the ``mesh``, camera frame) as the performer's neutral shape for
@@ -114,6 +132,9 @@ class StereoPipeline:
 
     def process(self, left: np.ndarray | None, right: np.ndarray | None, t: float) -> FrameResult:
         tm: dict[str, float] = {}
+        wrong_size = self.fit_calibration(left if left is not None else right)
+        if wrong_size:
+            return self._hold(FrameResult(False, t, reason=wrong_size, timings=tm), t)
         t0 = time.perf_counter()
         rl, rr = self.track(left, right, t)
         t1 = time.perf_counter()

@@ -249,3 +249,30 @@ def test_scaled_calibration_projects_resized_images():
     np.testing.assert_allclose(half_px, (full_px + 0.5) / 2 - 0.5, atol=1e-9)
     np.testing.assert_allclose(tri.triangulate(half, half_px, tri.project(X, half.K2, half.D2, half.R, half.T)).points,
                                X, atol=1e-6)
+
+
+class _NoFace:
+    def predict(self, image, t):
+        from ez3d.solver.tracking import TrackResult
+        return TrackResult(False, reason="no face")
+
+    def reset(self):
+        pass
+
+
+def test_pipeline_scales_the_calibration_to_resized_frames_and_refuses_another_aspect():
+    from ez3d.solver.pipeline import StereoPipeline
+
+    c = synthetic.rig(size=(1280, 960))
+    p = StereoPipeline((_NoFace(), _NoFace()), c)
+    try:
+        img = np.zeros((480, 640, 3), np.uint8)
+        r = p.process(img, img, 0.0)
+        assert r.reason == "no face" and p.calib.image_size == (640, 480)
+        np.testing.assert_allclose(p.calib.K1[0, 0], c.K1[0, 0] / 2)
+        assert p.process(np.zeros((960, 1280, 3), np.uint8), None, 0.1).reason == "no face"
+        assert p.calib is c                                             # back to the one given
+        r = p.process(np.zeros((480, 480, 3), np.uint8), None, 0.2)
+        assert not r.ok and "calibrate at this size" in r.reason and p.calib is c
+    finally:
+        p.close()
