@@ -49,9 +49,9 @@ def test_malformed_messages_are_counted_not_raised():
         def send_junk():
             raw.send_multipart([b"blendshapes", b"\xc1not msgpack"])
             raw.send_multipart([b"blendshapes"])
-            return sub.recv_latest(50) == {} and sub.counters.get("dropped.bad_header") > 0
-        wait_for(send_junk, 5, 0.0, "junk to arrive")
-        assert sub.counters.get("dropped.truncated") >= 1
+            assert sub.recv_latest(50) == {}           # junk never comes out as a message
+            return sub.counters.get("dropped.bad_header") > 0 and sub.counters.get("dropped.truncated") > 0
+        wait_for(send_junk, 5, 0.0, "both kinds of junk to be counted")
         assert sub.counters.get("received") == 0
     finally:
         raw.close(0), sub.close()
