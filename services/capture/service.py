@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from ez3d.shared import topics as T
+from ez3d.shared import calibfile, topics as T
 from ez3d.shared.bus import Publisher, Responder
 from ez3d.shared.codec import encode_image
 from ez3d.shared.protocol import array_part
@@ -32,13 +32,21 @@ STATUS_EVERY_S = 1.0
 
 
 def open_source(s: CaptureSettings) -> Source:
-    """The source the settings ask for; SourceError with the reason when it cannot open."""
-    if s.source == "files":
-        if not (s.left and s.right):
+    """The source the settings ask for; SourceError with the reason when it cannot open.
+    Real inputs (files, cameras) carry the rig calibration named by ``--calib``, so a solver
+    anywhere on the bus learns it from the frames."""
+    if s.source in ("files", "cameras"):
+        if s.source == "files" and not (s.left and s.right):
             raise SourceError("--left and --right video files are both needed")
-        return FileSource(s.left, s.right, loop=s.loop)
-    if s.source == "cameras":
-        return CameraSource(tuple(s.cameras), s.width, s.height, s.fps)
+        src = FileSource(s.left, s.right, loop=s.loop) if s.source == "files" else \
+            CameraSource(tuple(s.cameras), s.width, s.height, s.fps)
+        if s.calib:
+            try:
+                src.calibration = calibfile.load(s.calib)
+            except calibfile.CalibrationError as e:
+                src.close()
+                raise SourceError(str(e)) from None
+        return src
     if s.source == "photo":
         return PhotoSource(s.photo, s.fps)
     try:

@@ -84,9 +84,13 @@ def clips(tmp_path_factory):
 
 @pytest.mark.parametrize("right", ["right.avi", "right_truncated.avi"])
 def test_a_view_that_ends_leaves_the_other_publishing_and_the_solver_goes_mono(ports, tmp_path, clips, right):
-    with running(["capture", "--left", str(clips / "left.avi"), "--right", str(clips / right), "--fps", "30"],
-                 tmp_path / "capture.log"), \
-            running(["solver", "--calib", str(clips / "calib.json")], tmp_path / "solver.log", (ports["rest_port"],)):
+    # the rig's calibration given to the capture (the first case) or to the solver (the second):
+    # either way the solver uses it
+    calib = ["--calib", str(clips / "calib.json")]
+    on_capture = right == "right.avi"
+    with running(["capture", "--left", str(clips / "left.avi"), "--right", str(clips / right), "--fps", "30",
+                  *(calib if on_capture else [])], tmp_path / "capture.log"), \
+            running(["solver", *([] if on_capture else calib)], tmp_path / "solver.log", (ports["rest_port"],)):
         sub = bus.Subscriber(f"tcp://127.0.0.1:{ports['solver_port']}", [T.BLENDSHAPES], hwm=1000)
         seen = {"stereo": 0, "mono": 0}
         try:
@@ -100,5 +104,6 @@ def test_a_view_that_ends_leaves_the_other_publishing_and_the_solver_goes_mono(p
             sub.close()
         st = http_json(f"http://127.0.0.1:{ports['rest_port']}/api/status")
         assert st["counters"].get("mono", 0) >= 5
+        assert st["calibration"]["source"].startswith("capture" if on_capture else "file"), st["calibration"]
         cap = bus.request(f"tcp://127.0.0.1:{ports['clock_port']}", "status")
         assert cap and cap.get("missing.right", 0) > 0, cap
