@@ -30,10 +30,19 @@ def face_mesh(seed: int = 7) -> np.ndarray:
             57: (0, 4.7), 58: (-0.9, 4.6), 59: (-1.8, 4.3), 60: (-2.4, 3.6), 61: (-0.8, 3.5), 62: (0, 3.5),
             63: (0.8, 3.5), 64: (2.4, 3.6), 65: (0.8, 3.7), 66: (0, 3.7), 67: (-0.8, 3.7), 8: (0, 8.5),
             0: (-6.8, -3.0), 16: (6.8, -3.0), 1: (-6.7, -1.0), 15: (6.7, -1.0)}
-    for i, (x, y) in ibug.items():
-        for vtx in landmarks68.IBUG_FROM_MESH[i]:
-            m[vtx, :2] = (x, y)
-            m[vtx, 2] = -4.0 * np.sqrt(max(0.05, 1 - (x / 7) ** 2 * 0.8 - (y / 9.5) ** 2 * 0.5))
+    # every vertex the 478→68 mapping averages for an iBUG point sits at (or next to) that point,
+    # as on a real face (a vertex shared by two points goes with the one it weighs most in)
+    owner: dict[int, tuple[float, int]] = {}
+    weights = getattr(landmarks68, "WEIGHTS", None) or tuple(tuple((v, 1.0) for v in g) for g in landmarks68.IBUG_FROM_MESH)
+    for i, pairs in enumerate(weights):
+        for v, w in pairs:
+            if i in ibug and w > owner.get(v, (-1.0, -1))[0]:
+                owner[v] = (w, i)
+    for v, (w, i) in owner.items():
+        x, y = ibug[i]
+        jitter = 0.0 if w >= 0.5 else 0.05                  # minor vertices: half a millimetre off
+        m[v, :2] = (x + jitter, y + jitter)
+        m[v, 2] = -4.0 * np.sqrt(max(0.05, 1 - (x / 7) ** 2 * 0.8 - (y / 9.5) ** 2 * 0.5))
     for iris, (a, b) in ((468, (33, 133)), (473, (362, 263))):
         m[iris] = (m[a] + m[b]) / 2 + (0, 0, -0.3)
     return m

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ez3d.shared.names import ARKIT_52
-from ez3d.solver import expressions as X
+from ez3d.solver import expressions as X, landmarks68
 from ez3d.solver.exprcalib import ExpressionCalibration
 from ez3d.solver.filters import FilterBank
 from ez3d.solver.modes import SolverModes
@@ -13,7 +13,11 @@ from ez3d.solver.pipeline import StereoPipeline
 from ._synthface import ScriptedTracker, face_mesh, pose_matrix, rig
 
 FACE = face_mesh()
-JAW = [14, 17, 87, 178, 88, 95, 317, 402, 318, 324, 15, 16, 85, 315, 86, 316, 84, 314, 181, 405, 152, 148, 377]
+IMG = np.zeros((480, 640, 3), np.uint8)        # the size of the rig's calibration (trackers are scripted)
+# the lower lip and chin: every vertex the 478→68 mapping uses for iBUG 5–11, 55–59, 65–67
+_LOWER = [5, 6, 7, 8, 9, 10, 11, 55, 56, 57, 58, 59, 65, 66, 67]
+JAW = sorted({v for i in _LOWER for v in np.flatnonzero(landmarks68.MAPPING[i])}
+             | {14, 17, 87, 178, 88, 95, 317, 402, 318, 324, 15, 16, 85, 315, 86, 316, 84, 314, 181, 405, 152, 148, 377})
 
 
 def world(t, jaw=lambda t: 0.0, yaw=lambda t: 0.0, dist=60.0):
@@ -34,7 +38,7 @@ def test_stereo_geometry_is_exact_and_features_do_not_move_with_the_head():
     p = make(w=lambda t: world(t, yaw=lambda t: 20.0 * np.sin(t)))
     feats = []
     for i in range(20):
-        r = p.process(np.zeros((1, 1, 3), np.uint8), np.zeros((1, 1, 3), np.uint8), i / 10)
+        r = p.process(IMG, IMG, i / 10)
         assert r.ok and not r.mono and r.reprojection_px < 1e-6
         np.testing.assert_allclose(r.mesh3d, world(i / 10, yaw=lambda t: 20.0 * np.sin(t)), atol=1e-4)
         feats.append(r.distances)
@@ -46,21 +50,21 @@ def test_stereo_geometry_is_exact_and_features_do_not_move_with_the_head():
 
 
 def gap(t):
-    f = world(t, jaw=lambda t: t)
-    return float(np.linalg.norm(f[13] - f[14]))      # iBUG 62 ↔ 66
+    p68 = landmarks68.MAPPING @ world(t, jaw=lambda t: t)
+    return float(np.linalg.norm(p68[62] - p68[66]))
 
 
 def test_jaw_rule_follows_the_lip_gap_in_cm():
     p = make(w=lambda t: world(t, jaw=lambda t: t))          # the jaw opens t cm at time t
     cal = ExpressionCalibration()
-    r0 = p.process(np.zeros((1, 1, 3), np.uint8), np.zeros((1, 1, 3), np.uint8), 0.0)
+    r0 = p.process(IMG, IMG, 0.0)
     gap0 = r0.distances["lip_gap"]
     cal.ratio["open_mouth"].neutral, cal.ratio["open_mouth"].peak = gap0, gap0 + 2.0
     p.set_expression_calibration(cal)
     for t in (0.5, 1.0, 2.0, 3.0):
-        r = p.process(np.zeros((1, 1, 3), np.uint8), np.zeros((1, 1, 3), np.uint8), t)
-        assert r.distances["lip_gap"] == pytest.approx(gap(t), abs=1e-4)
-        assert r.raw_weights["jawOpen"] == pytest.approx(min(1.0, (gap(t) - gap0) / 2.0), abs=1e-4)
+        r = p.process(IMG, IMG, t)
+        assert r.distances["lip_gap"] == pytest.approx(gap(t), abs=5e-3)   # 68 points: averaged in pixels
+        assert r.raw_weights["jawOpen"] == pytest.approx(min(1.0, (gap(t) - gap0) / 2.0), abs=3e-3)
         assert r.raw_weights["mouthClose"] == pytest.approx(0.0, abs=0.05)
 
 
@@ -70,7 +74,7 @@ def test_one_camera_lost_solves_from_the_other_view_and_both_lost_eases_to_neutr
     p = make(lost_left=lost_both, lost_right=lambda t: lost_r(t) or lost_both(t),
              w=lambda t: world(t, jaw=lambda t: 1.5, yaw=lambda t: 15.0 if t >= 1 else 0.0),
              neutral_after_s=0.5, ease_s=0.5)
-    img = np.zeros((1, 1, 3), np.uint8)
+    img = IMG
     truth = world(0, jaw=lambda t: 1.5, yaw=lambda t: 15.0)
     for i in range(10):
         r = p.process(img, img, i / 10)
@@ -96,7 +100,7 @@ def test_one_camera_lost_solves_from_the_other_view_and_both_lost_eases_to_neutr
 def test_a_re_initialised_tracker_resets_the_filters():
     p = make(lost_right=lambda t: 1.0 <= t < 1.1, w=lambda t: world(t, jaw=lambda t: 3.0 if t > 1.05 else 0.0))
     p.bank = FilterBank(default="hamming-0.1pi")
-    img = np.zeros((1, 1, 3), np.uint8)
+    img = IMG
     for i in range(10):
         p.process(img, img, i / 10)
     p.process(img, img, 1.05)                          # right lost (mono)
@@ -108,7 +112,7 @@ def test_a_re_initialised_tracker_resets_the_filters():
 
 def test_resolve_re_solves_stored_results_with_another_calibration():
     p = make(w=lambda t: world(t, jaw=lambda t: t))
-    img = np.zeros((1, 1, 3), np.uint8)
+    img = IMG
     results = [p.process(img, img, t) for t in np.linspace(0, 2, 21)]
     gap0 = results[0].distances["lip_gap"]
     cal = ExpressionCalibration()
@@ -116,7 +120,7 @@ def test_resolve_re_solves_stored_results_with_another_calibration():
     p.resolve(results, cal)
     w = [r.weights["jawOpen"] for r in results]
     want = [min(1.0, (gap(t) - gap0) / 2.0) for t in np.linspace(0, 2, 21)]
-    np.testing.assert_allclose(w, want, atol=1e-4)
+    np.testing.assert_allclose(w, want, atol=3e-3)
     p.bank = FilterBank(default="hanning")
     p.resolve(results, cal, filtered=True)
     assert results[-1].weights["jawOpen"] == pytest.approx(want[-2], abs=1e-3)   # one frame of delay on a ramp
