@@ -109,9 +109,15 @@ FEATURES: dict[str, Feature] = {f.name: f for f in (
 
 def features(pts68: np.ndarray, mesh: np.ndarray | None = None, which=None) -> dict[str, float]:
     """``{feature: value}`` for head-frame points: ``pts68`` ``(68, 3)`` cm and optionally the
-    tracker's ``mesh`` ``(478, 3)`` cm (features on the mesh are NaN without it)."""
+    tracker's ``mesh`` ``(478, 3)`` cm (features on the mesh are NaN without it). The thesis' six
+    distances are also given under its pose names (``smile``, ``open_mouth``, ``left_brow``, …:
+    Table 3.1's ``{pose: cm}``, which ``ez3d solve`` reports)."""
     feats = FEATURES.values() if which is None else (FEATURES[n] for n in which)
-    return {f.name: f.value(pts68, mesh) for f in feats}
+    out = {f.name: f.value(pts68, mesh) for f in feats}
+    for r in THESIS_RULES:
+        if r.feature in out:
+            out.setdefault(r.name, out[r.feature])
+    return out
 
 
 # -- rules ------------------------------------------------------------------------------------
@@ -133,6 +139,11 @@ class Rule:
     peak: float
     rest: str = "low"
     thesis: bool = False
+
+    @property
+    def pose(self) -> str:
+        """The row's name, as the thesis called its poses (Table 3.1)."""
+        return self.name
 
     @property
     def min_span(self) -> float:
