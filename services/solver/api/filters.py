@@ -37,11 +37,13 @@ class NewDesign(Strict):
 
 @router.get("")
 def get_filters(request: Request) -> dict:
+    """Every design (kind, params, coefficients, group delay), the default, each shape's filter."""
     return request.app.state.svc.filters_state()
 
 
 @router.post("", dependencies=[Depends(operator)], openapi_extra=doc(NewDesign), status_code=201)
 async def add_design(request: Request) -> dict:
+    """Add (or replace) a design: `{"name", "kind", "params"}`; kinds: none, hanning, hamming, one_euro, ema."""
     d = await body(request, NewDesign)
     try:
         spec = FilterSpec.from_dict(d.model_dump())
@@ -53,6 +55,7 @@ async def add_design(request: Request) -> dict:
 
 @router.put("", dependencies=[Depends(operator)], openapi_extra=doc(Default))
 async def set_default(request: Request) -> dict:
+    """The design of every shape without a choice of its own: `{"default": name}`."""
     d = await body(request, Default)
     svc = request.app.state.svc
     try:
@@ -64,6 +67,7 @@ async def set_default(request: Request) -> dict:
 
 @router.put("/{shape}", dependencies=[Depends(operator)], openapi_extra=doc(Select))
 async def select(shape: str, request: Request) -> dict[str, Any]:
+    """One shape's filter: `{"filter": name}` (any rig spelling of the shape)."""
     d = await body(request, Select)
     svc = request.app.state.svc
     try:

@@ -18,11 +18,13 @@ class Mode(Strict):
 
 @router.get("")
 def get_modes(request: Request) -> dict:
+    """Every shape: its mode, its default and the modes it can take."""
     return request.app.state.svc.modes.describe()
 
 
 @router.put("/{shape}", dependencies=[Depends(operator)], openapi_extra=doc(Mode))
 async def set_mode(shape: str, request: Request) -> dict:
+    """One shape's solver: `{"mode": "ratio" | "learned" | "off"}`."""
     m = await body(request, Mode)
     try:
         name = request.app.state.svc.set_mode(shape, m.mode)

@@ -45,12 +45,14 @@ def _name(name: str) -> str:
 
 @router.get("")
 def list_profiles(request: Request) -> dict:
+    """The saved performer profiles and the one in use."""
     svc = request.app.state.svc
     return {"active": svc.profile, "profiles": svc.profiles.names()}
 
 
 @router.post("", dependencies=[Depends(operator)], openapi_extra=doc(SaveCurrent), status_code=201)
 async def save_current(request: Request) -> dict:
+    """Save what is in force now (calibration, modes, filters) as a profile: `{"name", "activate"}`."""
     b = await body(request, SaveCurrent)
     try:
         return request.app.state.svc.save_profile(b.name, b.activate)
@@ -60,6 +62,7 @@ async def save_current(request: Request) -> dict:
 
 @router.get("/{name}")
 def get_profile(name: str, request: Request) -> dict:
+    """One profile's document."""
     try:
         return request.app.state.svc.profiles.load(_name(name))
     except FileNotFoundError:
@@ -70,6 +73,7 @@ def get_profile(name: str, request: Request) -> dict:
 
 @router.put("/{name}", dependencies=[Depends(operator)], openapi_extra=doc(Document))
 async def put_profile(name: str, request: Request) -> dict:
+    """Create or replace a profile from a document `{"calibration", "modes", "filters", "activate"}`."""
     name = _name(name)
     d = await body(request, Document)
     try:
@@ -80,6 +84,7 @@ async def put_profile(name: str, request: Request) -> dict:
 
 @router.post("/{name}/activate", dependencies=[Depends(operator)])
 async def activate(name: str, request: Request) -> dict:
+    """Load a profile and use it (a restarted solver loads it too)."""
     await no_body(request)
     try:
         request.app.state.svc.activate_profile(_name(name))
@@ -92,6 +97,7 @@ async def activate(name: str, request: Request) -> dict:
 
 @router.delete("/{name}", dependencies=[Depends(operator)])
 async def delete(name: str, request: Request) -> dict:
+    """Delete a profile (the defaults come back if it was in use)."""
     await no_body(request)
     svc = request.app.state.svc
     try:

@@ -27,6 +27,7 @@ class Start(Strict):
 
 @router.post("/start", dependencies=[Depends(operator)], openapi_extra=doc(Start, required=False), status_code=201)
 async def start(request: Request) -> dict:
+    """Start recording a take: `{"name"}` (optional)."""
     b = await body(request, Start, required=False)
     try:
         return request.app.state.svc.start_take(b.name)
@@ -38,6 +39,7 @@ async def start(request: Request) -> dict:
 
 @router.post("/stop", dependencies=[Depends(operator)])
 async def stop(request: Request) -> dict:
+    """Stop the recording; its summary."""
     await no_body(request)
     try:
         return request.app.state.svc.stop_take()
@@ -47,12 +49,14 @@ async def stop(request: Request) -> dict:
 
 @router.get("")
 def list_takes(request: Request) -> list[dict]:
+    """Every take in the data folder."""
     return request.app.state.svc.takes.list()
 
 
 @router.get("/{name}", response_model=None)
 def get_take(name: str, request: Request, format: Literal["json", "jsonl", "csv"] = "json",
              landmarks: bool = Query(False, description="CSV: add the 68 points' columns")):
+    """A take's summary (`format=json`), the file itself (`jsonl`) or its CSV export (`csv`)."""
     store = request.app.state.svc.takes
     try:
         path = store.path(name)
