@@ -124,6 +124,20 @@ def solve_take(frames, calib):
     return results, truth
 
 
+def truth_takes(args):
+    """The takes with truth the arguments ask for (the photo rig's unless ``--no-photo``, each
+    ``--take``), solved and calibrated offline: yields ``(name, results, truth, calibration)``."""
+    from ez3d.shared import calibfile
+    from ez3d.solver.exprcalib import calibrate_offline
+
+    sets = [] if args.no_photo else [("photo rig", lambda: photo_take(args.frames), calibfile.ideal_rig)]
+    sets += [(Path(t).name, lambda t=t: performer_take(t), lambda t=t: calibfile.load(Path(t) / "calibration.json"))
+             for t in args.take]
+    for name, frames, calib in sets:
+        res, truth = solve_take(frames(), calib())
+        yield name, res, truth, calibrate_offline(res)
+
+
 def video_traces(videos: str):
     """Per video: ``(name, fps, results)`` of monocular solving (one tracker)."""
     from ez3d.solver.mono import MonoLifter
@@ -181,7 +195,6 @@ def _segments(ws, times, shape):
 
 # -- filters -------------------------------------------------------------------------------------
 def run_filters(args) -> int:
-    from ez3d.shared.calibfile import ideal_rig
     from ez3d.solver.evaluation import bank_table
     from ez3d.solver.exprcalib import calibrate_offline
     from ez3d.solver.filters import FilterBank, FilterSpec
@@ -204,15 +217,7 @@ def run_filters(args) -> int:
         sets["videos"] = (traces, None)
     except FileNotFoundError as e:
         _log(f"skipping the videos: {e}")
-    truth_sets = []
-    if not args.no_photo:
-        truth_sets.append(("photo rig", photo_take(args.frames), ideal_rig()))
-    for t in args.take:
-        from ez3d.shared import calibfile
-        truth_sets.append((Path(t).name, performer_take(t), calibfile.load(Path(t) / "calibration.json")))
-    for name, frames, calib in truth_sets:
-        res, truth = solve_take(frames, calib)
-        cal = calibrate_offline(res)
+    for name, res, truth, cal in truth_takes(args):
         ws = _weights(res, cal, modes)
         tr, tt = [], []
         for s in TRUTH_SHAPES:
@@ -281,7 +286,6 @@ def twente_consistency(folder: str) -> dict:
     (max − min) between views of the same moment, and the weights on the smile moment."""
     import cv2
 
-    from ez3d.solver import learned
     from ez3d.solver.exprcalib import ExpressionCalibration
     from ez3d.solver.mono import MonoLifter
     from ez3d.solver.pipeline import solve_weights
@@ -394,20 +398,10 @@ def twente_stereo(folder: str, calib_files) -> dict:
 
 
 def run_solvers(args) -> int:
-    from ez3d.shared.calibfile import ideal_rig
     from ez3d.solver.evaluation import rule_mae, solver_mae
-    from ez3d.solver.exprcalib import calibrate_offline
 
     out = {}
-    sets = []
-    if not args.no_photo:
-        sets.append(("photo rig", photo_take(args.frames), ideal_rig()))
-    for t in args.take:
-        from ez3d.shared import calibfile
-        sets.append((Path(t).name, performer_take(t), calibfile.load(Path(t) / "calibration.json")))
-    for name, frames, calib in sets:
-        res, truth = solve_take(frames, calib)
-        cal = calibrate_offline(res)
+    for name, res, truth, cal in truth_takes(args):
         shapes = sorted({k for t in truth for k in t} & set(TRUTH_SHAPES + EVAL_SHAPES)) or list(TRUTH_SHAPES)
         out[name] = {"found": f"{sum(r.ok for r in res)}/{len(res)}",
                      "mae": solver_mae(res, truth, shapes, cal, _modes_for),

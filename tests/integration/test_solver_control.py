@@ -137,7 +137,7 @@ def test_operator_controls_outputs_profiles_takes_and_replay(ports, tmp_path):
     # -- the take replayed onto the bus as the solver would publish it
     take = tmp_path / "data" / "takes" / "rehearsal.jsonl"
     sub = Subscriber(solver_ep, [T.BLENDSHAPES, T.POSE_HEAD, T.LANDMARKS_3D], hwm=100)
-    with running(["replay", str(take)], tmp_path / "replay.log", env=env) as rp:
+    with running(["replay", str(take)], tmp_path / "replay.log", env=env):
         got = {}
         end = time.monotonic() + 20
         while time.monotonic() < end and len(got.get(T.BLENDSHAPES, [])) < 10:

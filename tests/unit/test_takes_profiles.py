@@ -1,6 +1,5 @@
 """Takes (written as they go, readable after SIGKILL, CSV) and performer profiles (atomic,
 validated, restored)."""
-import json
 import os
 import signal
 import subprocess

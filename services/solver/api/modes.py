@@ -6,7 +6,6 @@ from typing import Literal
 
 from fastapi import APIRouter, Depends, HTTPException, Request
 
-from ..modes import SolverModes
 from ._common import Strict, body, doc, operator
 
 router = APIRouter(prefix="/api/solver/modes", tags=["solver modes"])
