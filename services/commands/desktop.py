@@ -9,18 +9,25 @@ from ._common import add_common, settings_from
 def register(sub) -> None:
     d = sub.add_parser("desktop", help="the avatar in a window (projector) or headless through EGL")
     add_common(d)
-    d.add_argument("--avatar", help="pose-set folder or GLB (default: the built-in head)")
+    d.add_argument("--avatar", help="pose-set folder or GLB/glTF (default: the built-in head)")
+    d.add_argument("--neutral", help="the pose set's neutral OBJ (default: the one named *neutral*)")
     d.add_argument("--size", help="WxH, e.g. 1280x720")
-    d.add_argument("--fullscreen", action="store_true", default=None)
-    d.add_argument("--monitor", type=int)
+    d.add_argument("--fullscreen", action="store_true", default=None, help="full screen (a projector)")
+    d.add_argument("--monitor", type=int, help="monitor for --fullscreen (0 = primary)")
+    d.add_argument("--blend", choices=["auto", "cpu", "gpu"], default="auto",
+                   help="blend shapes in numpy (cpu) or the vertex shader (gpu); auto: cpu on a software rasteriser")
     d.add_argument("--headless", action="store_true", help="render offscreen (EGL), no window")
     d.add_argument("--frames", type=int, default=120, help="frames to render headless")
     d.add_argument("--out", help="folder for headless PNG frames")
+    d.add_argument("--demo", action="store_true", help="moving demo weights instead of the live stream")
     d.add_argument("--bench", action="store_true", help="render --frames with moving weights, print timing JSON")
     d.set_defaults(func=run)
 
 
 def run(args) -> int:
+    if args.frames is not None and args.frames < 1:
+        raise SystemExit("ez3d desktop: --frames must be at least 1")
     s = settings_from(S.DesktopSettings, args)
     from ez3d.renderer.desktop.app import main
-    return main(s, headless=args.headless, frames=args.frames, out=args.out, bench=args.bench)
+    return main(s, headless=args.headless, frames=args.frames, out=args.out, bench=args.bench, blend=args.blend,
+                neutral=args.neutral, demo=args.demo)

@@ -1,8 +1,14 @@
 """The one avatar model in memory, whatever file it came from: a neutral mesh, per-shape
-vertex deltas and the shapes' names (ARKit where the rig uses them).
+vertex deltas (and normal deltas) and the shapes' names (ARKit where the rig uses them).
 
 Coordinates: glTF's, in cm: +y up, +z out of the face (towards the viewer), +x to the avatar's
-own left. Blending is eq. 2.51: J = M₁ + Σ wᵢ (Mᵢ − M₁), matched by name (see :func:`bind`).
+own left. Blending is eq. 2.51: J = M₁ + Σ wᵢ (Mᵢ − M₁), matched by name (see :meth:`Avatar.binding`).
+
+Normals follow the same rule as glTF morph targets: each shape carries the difference between
+its own vertex normals and the neutral's (:attr:`Avatar.normal_deltas`); the blended normal is
+N₁ + Σ wᵢ (Nᵢ − N₁), renormalised. It is exact at every pose and at the neutral, and close in
+between (see ``tests/unit/test_avatar.py``), for one matrix product instead of a per-frame
+recomputation over every triangle.
 """
 from __future__ import annotations
 
@@ -15,26 +21,68 @@ from ez3d.shared.names import canonical
 
 @dataclass
 class Avatar:
+    """A blendshape head.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float32, the neutral mesh in cm
+    faces : (F, 3) uint32, counter-clockwise seen from outside
+    shape_names : the rig's own names, one per delta
+    deltas : (S, V, 3) float32, pose minus neutral
+    colors : (V, 3) float32 0..1, or None
+    """
+
     name: str
-    vertices: np.ndarray                      # (V, 3) float32, neutral
-    faces: np.ndarray                         # (F, 3) uint32, counter-clockwise seen from outside
-    shape_names: list[str]                    # the rig's own names
-    deltas: np.ndarray                        # (S, V, 3) float32
-    colors: np.ndarray | None = None          # (V, 3) float32 0..1
-    uvs: np.ndarray | None = None             # (V, 2) float32
+    vertices: np.ndarray
+    faces: np.ndarray
+    shape_names: list[str]
+    deltas: np.ndarray
+    colors: np.ndarray | None = None
+    uvs: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
+    _normal_deltas: np.ndarray | None = field(default=None, repr=False)
+    _normals: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self):
         V = len(self.vertices)
+        if self.vertices.ndim != 2 or self.vertices.shape[1] != 3:
+            raise ValueError(f"{self.name}: vertices must be (V, 3), not {self.vertices.shape}")
         if self.deltas.shape != (len(self.shape_names), V, 3):
             raise ValueError(f"{self.name}: deltas {self.deltas.shape} do not match "
                              f"{len(self.shape_names)} shapes × {V} vertices")
-        if self.faces.size and (self.faces.max() >= V or self.faces.min() < 0):
+        if self.faces.size and (int(self.faces.max()) >= V or int(self.faces.min()) < 0):
             raise ValueError(f"{self.name}: a face refers to a vertex that does not exist")
+        if self.colors is not None and self.colors.shape != (V, 3):
+            raise ValueError(f"{self.name}: colours {self.colors.shape} do not match {V} vertices")
 
     @property
     def n_vertices(self) -> int:
         return len(self.vertices)
+
+    @property
+    def normals(self) -> np.ndarray:
+        """``(V, 3) float32`` unit normals of the neutral."""
+        if self._normals is None:
+            self._normals = vertex_normals(self.vertices, self.faces)
+        return self._normals
+
+    @property
+    def normal_deltas(self) -> np.ndarray:
+        """``(S, V, 3) float32``: each pose's vertex normals minus the neutral's (computed once)."""
+        if self._normal_deltas is None:
+            n0 = self.normals
+            nd = np.empty_like(self.deltas)
+            normal = NormalSolver(self.faces, self.n_vertices)
+            for i, d in enumerate(self.deltas):
+                nd[i] = normal(self.vertices + d) - n0 if np.any(d) else 0.0
+            self._normal_deltas = nd
+        return self._normal_deltas
+
+    def set_normal_deltas(self, nd: np.ndarray) -> None:
+        """Use normal deltas that came with the file (a GLB's NORMAL targets, a cache)."""
+        if nd.shape != self.deltas.shape:
+            raise ValueError(f"{self.name}: normal deltas {nd.shape} do not match {self.deltas.shape}")
+        self._normal_deltas = nd.astype(np.float32, copy=False)
 
     def binding(self) -> dict[str, list[int]]:
         """``{ARKit name: [shape indices]}``: which of this rig's shapes each ARKit weight drives
@@ -46,26 +94,77 @@ class Avatar:
                 out.setdefault(c, []).append(i)
         return out
 
+    def extent(self) -> float:
+        """The neutral's bounding-box diagonal (cm)."""
+        return float(np.linalg.norm(self.vertices.max(0) - self.vertices.min(0))) if len(self.vertices) else 0.0
 
-def weight_vector(avatar: Avatar, weights: dict[str, float], binding: dict[str, list[int]] | None = None) -> np.ndarray:
-    """Per-shape weights ``(S,) float32`` of ``avatar`` from ARKit-named ``weights``. A rig's own
-    shape names (not ARKit) are matched exactly; unknown names are skipped."""
-    binding = avatar.binding() if binding is None else binding
-    w = np.zeros(len(avatar.shape_names), np.float32)
-    own = {n: i for i, n in enumerate(avatar.shape_names)}
-    for name, value in weights.items():
-        for i in binding.get(name, ()) or ([own[name]] if name in own else ()):
-            w[i] = value
-    return w
+
+class WeightMap:
+    """Turns ARKit-named weights (or the rig's own names) into the rig's per-shape vector.
+
+    Names are matched through :func:`ez3d.shared.names.canonical` (``eyeBlink_L``,
+    ``EyeBlinkLeft`` and ``eyeBlinkLeft`` are one shape), never by position; a rig that splits a
+    shape in halves gets the weight on both; unknown names are skipped.
+    """
+
+    def __init__(self, avatar: Avatar):
+        self.n = len(avatar.shape_names)
+        self._index: dict[str, tuple[int, ...]] = {}
+        for arkit, idx in avatar.binding().items():
+            self._index[arkit] = tuple(idx)
+        for i, n in enumerate(avatar.shape_names):
+            self._index.setdefault(n, (i,))
+
+    def __call__(self, weights: dict[str, float], out: np.ndarray | None = None) -> np.ndarray:
+        w = np.zeros(self.n, np.float32) if out is None else out
+        if out is not None:
+            w[:] = 0.0
+        for name, value in weights.items():
+            for i in self._index.get(name, ()):
+                w[i] = value
+        return w
+
+    def knows(self, name: str) -> bool:
+        return name in self._index
+
+
+def weight_vector(avatar: Avatar, weights: dict[str, float], binding=None) -> np.ndarray:
+    """Per-shape weights ``(S,) float32`` of ``avatar`` from ARKit-named ``weights`` (see
+    :class:`WeightMap`; build one of those to do this every frame)."""
+    return WeightMap(avatar)(weights)
+
+
+class NormalSolver:
+    """Area-weighted vertex normals of one topology, fast: face normals, then one
+    ``np.bincount`` per axis scatters them to the vertices (no ``np.add.at``).
+
+    Parameters
+    ----------
+    faces : (F, 3) integer array
+    n_vertices : V
+    """
+
+    def __init__(self, faces: np.ndarray, n_vertices: int):
+        f = np.asarray(faces, np.int64).reshape(-1, 3)
+        self.f0, self.f1, self.f2 = f[:, 0], f[:, 1], f[:, 2]
+        self.flat = f.reshape(-1)
+        self.n = int(n_vertices)
+
+    def __call__(self, vertices: np.ndarray) -> np.ndarray:
+        """``(V, 3) float32`` unit normals (zero-area vertices get +z)."""
+        v = np.asarray(vertices, np.float32)
+        a = v[self.f0]
+        fn = np.cross(v[self.f1] - a, v[self.f2] - a)
+        out = np.empty((self.n, 3), np.float32)
+        for k in range(3):
+            out[:, k] = np.bincount(self.flat, np.repeat(fn[:, k], 3), minlength=self.n)
+        norm = np.linalg.norm(out, axis=1, keepdims=True)
+        lonely = norm[:, 0] < 1e-20
+        out /= np.where(norm < 1e-20, 1.0, norm)
+        out[lonely] = (0.0, 0.0, 1.0)
+        return out
 
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Area-weighted vertex normals ``(V, 3) float32``."""
-    v = vertices.astype(np.float32, copy=False)
-    f = faces.astype(np.int64, copy=False)
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    n = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(n, f[:, k], fn)
-    n /= np.linalg.norm(n, axis=1, keepdims=True) + 1e-12
-    return n
+    return NormalSolver(faces, len(vertices))(vertices)

@@ -1,5 +1,10 @@
 """``ez3d desktop``: the avatar following the live weights, in a window (a projector) or
 headless through EGL (``--headless --out DIR --frames N`` writes PNGs; ``--bench`` measures).
+
+``--bench`` renders ``--frames`` frames with moving weights (every shape at once, the heaviest
+case), finishing each frame on the GL side, and prints one JSON line
+``{"fps", "ms_p50", "ms_p99", "vertices", "shapes", "blend", "renderer", "size", "frames"}``;
+the first frames (warm-up) are left out of the figures.
 """
 from __future__ import annotations
 
@@ -11,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ez3d.shared import topics as T
+from ez3d.shared import bus, topics as T
 from ez3d.shared.bus import Subscriber
 from ez3d.shared.gl import headless_context
 
@@ -20,82 +25,167 @@ from ..pose import to_avatar
 from .scene import Scene
 
 log = logging.getLogger("ez3d.desktop")
+SIGNAL_LOST_S = 1.0          # no frame for this long: ease to neutral
+EASE_LIVE_S = 0.035          # time constant towards the newest weights while live
+EASE_LOST_S = 0.4            # ... and towards neutral once the signal is lost
 
 
 class LiveState:
-    """The newest weights and head pose from the solver (eases to neutral when the stream stops)."""
+    """The newest weights and head pose from the solver, eased at the display's rate.
 
-    def __init__(self, endpoint: str | None):
+    Late joiner: subscribes first, then asks the solver for its snapshot (Clone pattern). When
+    the stream stops for :data:`SIGNAL_LOST_S`, the face eases to neutral and the head to rest.
+    """
+
+    def __init__(self, endpoint: str | None, snapshot_endpoint: str | None = None):
         self.sub = Subscriber(endpoint, [T.BLENDSHAPES], hwm=4) if endpoint else None
-        self.weights: dict[str, float] = {}
-        self.q, self.t, self.rest = [0, 0, 0, 1], [0, 0, 0], None
+        self.target: dict[str, float] = {}
+        self.current: dict[str, float] = {}
+        self.q, self.t, self.rest = [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0], None
+        self.cq = np.array([0.0, 0.0, 0.0, 1.0])
         self.last = 0.0
         self.frames = 0
+        self._tick = time.monotonic()
+        if self.sub is not None and snapshot_endpoint:
+            snap = bus.request(snapshot_endpoint, "snapshot", timeout_ms=300)
+            if snap and "names" in snap:
+                self._take(snap["names"], snap["weights"], snap.get("head") or {}, bool(snap.get("ok")))
+
+    @property
+    def live(self) -> bool:
+        return bool(self.last) and time.monotonic() - self.last < SIGNAL_LOST_S
+
+    def _take(self, names, weights, head, ok) -> None:
+        self.target = {n: float(v) for n, v in zip(names, weights) if math.isfinite(float(v))}
+        if ok and head:
+            self.q, self.t = list(head.get("q", self.q)), list(head.get("t", self.t))
+            if self.rest is None:
+                self.rest = list(self.t)
+        self.last = time.monotonic()
 
     def poll(self, timeout_ms: int = 0) -> bool:
+        """Take the newest message, if any; True when one came."""
         if self.sub is None:
             return False
         m = self.sub.recv_latest(timeout_ms).get(T.BLENDSHAPES)
         if m is None:
-            if self.weights and time.monotonic() - self.last > 1.0:      # signal lost: ease to neutral
-                self.weights = {k: v * 0.9 for k, v in self.weights.items()}
             return False
-        w = m.array("weights")
-        self.weights = dict(zip(m.header["names"], (float(x) for x in w)))
-        head = m.header.get("head") or {}
-        self.q, self.t = head.get("q", self.q), head.get("t", self.t)
-        if self.rest is None and m.header.get("ok"):
-            self.rest = list(self.t)
-        self.last = time.monotonic()
+        try:
+            names, w = m.header["names"], m.array("weights")
+            if len(names) != len(w):
+                raise ValueError("names and weights differ")
+        except Exception as e:                 # a bad message never stops the show
+            log.warning("bad blendshapes message: %s", e)
+            return False
+        self._take(names, w, m.header.get("head") or {}, bool(m.header.get("ok")))
         self.frames += 1
         return True
 
+    def step(self, now: float | None = None) -> tuple[dict[str, float], np.ndarray, np.ndarray]:
+        """Ease towards the target (or neutral) for the time since the last call; returns the
+        weights to draw and the head (R, t) in avatar axes."""
+        now = time.monotonic() if now is None else now
+        dt = min(0.1, max(0.0, now - self._tick))
+        self._tick = now
+        live = self.live
+        k = 1.0 - math.exp(-dt / (EASE_LIVE_S if live else EASE_LOST_S))
+        target = self.target if live else {}
+        for n in set(self.current) | set(target):
+            c = self.current.get(n, 0.0)
+            self.current[n] = c + (target.get(n, 0.0) - c) * k
+        q = np.asarray(self.q if live else [0.0, 0.0, 0.0, 1.0], float)
+        if np.dot(q, self.cq) < 0:
+            q = -q
+        self.cq = self.cq + (q - self.cq) * k
+        self.cq /= np.linalg.norm(self.cq) or 1.0
+        t = self.t if live else (self.rest or self.t)
+        R, tt = to_avatar(self.cq, t, self.rest)
+        return self.current, R, tt
+
+    def close(self) -> None:
+        if self.sub is not None:
+            self.sub.close()
+
 
 def demo_weights(i: int, names) -> dict[str, float]:
-    """Moving weights for benchmarks and offline renders: every shape in turn."""
+    """Moving weights for benchmarks and offline renders: every shape at once, each on its own phase."""
     return {n: 0.5 + 0.5 * math.sin(0.15 * i + 0.7 * k) for k, n in enumerate(names)}
 
 
-def run_headless(avatar_path, size, frames: int, out: str | None, bench: bool, endpoint: str | None) -> dict:
-    ctx = headless_context()
-    av = load_avatar(avatar_path)
-    fbo = ctx.simple_framebuffer(size, samples=0)
+def demo_head(i: int):
+    """A head turning slowly left and right (avatar axes)."""
+    return to_avatar([0.0, math.sin(0.05 * i) * 0.15, 0.0, 1.0], [0, 0, 0])
+
+
+def bench_scene(ctx, fbo, avatar, size, frames: int, blend: str) -> dict:
+    """Render ``frames`` frames of moving weights through ``blend``; timing summary."""
     fbo.use()
-    scene = Scene(ctx, av, size)
-    live = LiveState(endpoint if not bench else None)
-    outdir = Path(out) if out else None
-    if outdir:
-        outdir.mkdir(parents=True, exist_ok=True)
+    scene = Scene(ctx, avatar, size, blend)
+    names = list(avatar.shape_names)
     times = []
-    names = [n for n in av.shape_names]
     for i in range(frames):
         t0 = time.perf_counter()
-        if live.sub is not None:
-            live.poll(100 if live.frames == 0 else 30)
-            w = live.weights
-            R, t = to_avatar(live.q, live.t, live.rest)
-        else:
-            w = {n: v for n, v in demo_weights(i, names).items()}
-            R, t = to_avatar([0, math.sin(0.05 * i) * 0.15, 0, 1], [0, 0, 0])
-        scene.draw(w, R, t)
+        R, t = demo_head(i)
+        scene.draw(demo_weights(i, names), R, t)
         ctx.finish()
-        if outdir and not bench:
-            import cv2
-            img = np.frombuffer(fbo.read(components=3), np.uint8).reshape(size[1], size[0], 3)[::-1]
-            cv2.imwrite(str(outdir / f"frame_{i:05d}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
         times.append((time.perf_counter() - t0) * 1000)
     a = np.array(times[min(10, len(times) // 4):] or times)
     return {"fps": round(1000.0 / float(np.mean(a)), 2), "ms_p50": round(float(np.percentile(a, 50)), 3),
-            "ms_p99": round(float(np.percentile(a, 99)), 3), "vertices": av.n_vertices, "shapes": len(av.shape_names),
-            "frames": frames, "size": list(size)}
+            "ms_p99": round(float(np.percentile(a, 99)), 3), "vertices": avatar.n_vertices,
+            "shapes": len(avatar.shape_names), "blend": scene.mode, "renderer": ctx.info.get("GL_RENDERER"),
+            "size": list(size), "frames": frames}
 
 
-def main(settings, headless: bool, frames: int, out: str | None, bench: bool) -> int:
+def read_pixels(fbo, size) -> np.ndarray:
+    """The framebuffer as an ``(H, W, 3) uint8`` RGB image, top row first."""
+    return np.frombuffer(fbo.read(components=3), np.uint8).reshape(size[1], size[0], 3)[::-1]
+
+
+def run_headless(settings, size, frames: int, out: str | None, bench: bool, blend: str = "auto",
+                 neutral: str | None = None, demo: bool = False) -> dict:
+    """Render ``frames`` frames offscreen: the live stream (or ``demo`` weights), PNGs into
+    ``out`` when given; ``bench`` measures instead (see the module's note)."""
+    ctx = headless_context()
+    av = load_avatar(settings.avatar, neutral, cache_dir=Path(settings.data_dir) / "cache" / "avatars")
+    fbo = ctx.simple_framebuffer(size, samples=0)
+    if bench:
+        return bench_scene(ctx, fbo, av, size, frames, blend)
+    fbo.use()
+    scene = Scene(ctx, av, size, blend)
+    live = None if demo else LiveState(settings.solver_connect, settings.snapshot_connect)
+    outdir = Path(out) if out else None
+    if outdir:
+        outdir.mkdir(parents=True, exist_ok=True)
+    names = list(av.shape_names)
+    for i in range(frames):
+        if live is not None:
+            live.poll(100 if live.frames == 0 else 30)
+            w, R, t = live.step()
+        else:
+            w = demo_weights(i, names)
+            R, t = demo_head(i)
+        scene.draw(w, R, t)
+        ctx.finish()
+        if outdir:
+            import cv2
+            cv2.imwrite(str(outdir / f"frame_{i:05d}.png"), cv2.cvtColor(read_pixels(fbo, size), cv2.COLOR_RGB2BGR))
+    if live is not None:
+        live.close()
+    return {"frames": frames, "out": str(outdir) if outdir else None, "blend": scene.mode,
+            "vertices": av.n_vertices, "shapes": len(av.shape_names)}
+
+
+def main(settings, headless: bool, frames: int, out: str | None, bench: bool, blend: str = "auto",
+         neutral: str | None = None, demo: bool = False) -> int:
+    from ..avatar.loader import AvatarError
     size = tuple(int(v) for v in settings.size.split("x"))
-    endpoint = settings.solver_connect
-    if headless or bench:
-        res = run_headless(settings.avatar, size, frames, out, bench, endpoint)
-        print(json.dumps(res), flush=True)
-        return 0
-    from .window import run_window
-    return run_window(settings, size, endpoint)
+    try:
+        if headless or bench or out:
+            res = run_headless(settings, size, frames, out, bench, blend, neutral, demo)
+            print(json.dumps(res), flush=True)
+            return 0
+        from .window import run_window
+        return run_window(settings, size, blend, neutral, demo)
+    except AvatarError as e:
+        log.error("%s", e)
+        return 2

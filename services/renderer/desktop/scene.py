@@ -1,8 +1,20 @@
 """The desktop renderer's scene: one program, the avatar's buffers, a blend path and a camera.
 
-Blending on the CPU: numpy blends only the shapes in use, recomputes normals, and uploads
-positions and normals once per frame (on a software rasteriser such as llvmpipe this beats
-blending in the vertex shader).
+Two blend paths, the same picture:
+
+- ``gpu``: the shape deltas (positions and normals) are uploaded once into two float textures
+  (texel ``s·V + v`` holds shape s, vertex v); per frame only the active shapes' indices and
+  weights go up as uniforms, and the vertex shader sums them (at most :data:`MAX_ACTIVE`
+  shapes at once: the strongest).
+- ``cpu``: :class:`~ez3d.renderer.avatar.blend.Blender` blends positions and normals in numpy
+  and the two buffers are rewritten once per frame.
+
+On a software rasteriser (Mesa llvmpipe, softpipe, SwiftShader) the CPU path is faster: the
+rasteriser's threads would otherwise run the shape loop for every vertex; ``auto`` picks it
+there by the GL renderer string and the shader path elsewhere.
+
+Faces are culled when the mesh's winding is consistently outward (most faces' normals point
+away from the mesh's centre); otherwise every face is drawn and lit from both sides.
 """
 from __future__ import annotations
 
@@ -10,29 +22,65 @@ import math
 
 import numpy as np
 
-from ..avatar.blend import Blender
-from ..avatar.model import Avatar, vertex_normals
+from ..avatar.blend import ACTIVE_EPS, Blender
+from ..avatar.model import Avatar, WeightMap
+from ..pose import model_matrix, pivot
 
+MAX_ACTIVE = 64
+TEX_WIDTH = 4096
+SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swiftshader", "software", "swrast", "lavapipe")
+
+_COMMON_OUT = """
+out vec3 v_normal; out vec3 v_color; out vec3 v_view;
+void finish(vec3 p, vec3 n) {
+    vec4 world = model * vec4(p, 1.0);
+    gl_Position = viewproj * world;
+    v_normal = mat3(model) * n; v_color = in_color; v_view = eye - world.xyz;
+}
+"""
 VERT_CPU = """
 #version 330
-uniform mat4 mvp; uniform mat4 model;
+uniform mat4 viewproj; uniform mat4 model; uniform vec3 eye;
 in vec3 in_pos; in vec3 in_normal; in vec3 in_color;
-out vec3 v_normal; out vec3 v_color;
-void main() {
-    gl_Position = mvp * vec4(in_pos, 1.0);
-    v_normal = mat3(model) * in_normal; v_color = in_color;
-}
+""" + _COMMON_OUT + """
+void main() { finish(in_pos, in_normal); }
+"""
+VERT_GPU = f"""
+#version 330
+#define MAX_ACTIVE {MAX_ACTIVE}
+uniform mat4 viewproj; uniform mat4 model; uniform vec3 eye;
+uniform sampler2D pos_deltas; uniform sampler2D nrm_deltas;
+uniform int n_vertices; uniform int n_active;
+uniform int ids[MAX_ACTIVE]; uniform float ws[MAX_ACTIVE];
+in vec3 in_pos; in vec3 in_normal; in vec3 in_color;
+""" + _COMMON_OUT + f"""
+void main() {{
+    vec3 p = in_pos; vec3 n = in_normal;
+    for (int k = 0; k < n_active; ++k) {{
+        int i = ids[k] * n_vertices + gl_VertexID;
+        ivec2 at = ivec2(i % {TEX_WIDTH}, i / {TEX_WIDTH});
+        p += ws[k] * texelFetch(pos_deltas, at, 0).xyz;
+        n += ws[k] * texelFetch(nrm_deltas, at, 0).xyz;
+    }}
+    finish(p, n);
+}}
 """
 FRAG = """
 #version 330
-in vec3 v_normal; in vec3 v_color; out vec4 f_color;
-uniform vec3 light;
+in vec3 v_normal; in vec3 v_color; in vec3 v_view; out vec4 f_color;
+uniform vec3 key; uniform vec3 fill;
 void main() {
     vec3 n = normalize(v_normal);
-    float d = max(dot(n, normalize(light)), 0.0);
-    float rim = pow(1.0 - max(n.z, 0.0), 2.0) * 0.15;
-    vec3 c = v_color * (0.35 + 0.75 * d) + rim;
-    f_color = vec4(pow(c, vec3(1.0 / 1.1)), 1.0);
+    if (!gl_FrontFacing) n = -n;
+    vec3 v = normalize(v_view);
+    vec3 l = normalize(key);
+    float d = max(dot(n, l), 0.0);
+    float f = max(dot(n, normalize(fill)), 0.0);
+    float hemi = 0.5 + 0.5 * n.y;
+    float spec = pow(max(dot(n, normalize(l + v)), 0.0), 32.0) * 0.18;
+    float rim = pow(1.0 - max(dot(n, v), 0.0), 3.0) * 0.25;
+    vec3 c = v_color * (0.22 + 0.18 * hemi + 0.75 * d + 0.25 * f) + spec + rim * vec3(0.6, 0.7, 0.9);
+    f_color = vec4(pow(c, vec3(1.0 / 1.15)), 1.0);
 }
 """
 
@@ -56,55 +104,172 @@ def look_at(eye, target, up=(0, 1, 0)) -> np.ndarray:
     return m
 
 
+def is_software(renderer: str) -> bool:
+    """Whether a GL renderer string names a software rasteriser."""
+    r = renderer.lower()
+    return any(k in r for k in SOFTWARE_RENDERERS)
+
+
+def choose_blend(ctx, blend: str = "auto") -> str:
+    """``cpu`` or ``gpu``: ``auto`` takes the CPU path on a software rasteriser."""
+    if blend in ("cpu", "gpu"):
+        return blend
+    if blend != "auto":
+        raise ValueError(f"blend must be auto, cpu or gpu, not {blend!r}")
+    return "cpu" if is_software(ctx.info.get("GL_RENDERER", "")) else "gpu"
+
+
+def consistent_winding(faces: np.ndarray) -> float:
+    """Fraction of the edges shared by two triangles that the two run in opposite directions
+    (1.0: the mesh's winding is consistent, ≈ 0.5: the exporter mixed it up)."""
+    f = np.asarray(faces, np.int64)
+    if not len(f):
+        return 0.0
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    n = int(f.max()) + 1
+    key = np.minimum(a, b) * n + np.maximum(a, b)
+    forward = a < b
+    order = np.argsort(key, kind="stable")
+    k, fw = key[order], forward[order]
+    pair = k[1:] == k[:-1]
+    if not pair.any():
+        return 0.0
+    return float(np.mean(fw[1:][pair] != fw[:-1][pair]))
+
+
+def outward_winding(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Fraction of the face area whose normal points away from the mesh's centre."""
+    if not len(faces):
+        return 0.0
+    v = vertices.astype(np.float64)
+    a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
+    fn = np.cross(b - a, c - a)
+    centre = (v.min(0) + v.max(0)) / 2
+    out = np.einsum("ij,ij->i", fn, (a + b + c) / 3 - centre)
+    area = np.linalg.norm(fn, axis=1)
+    return float(area[out > 0].sum() / max(area.sum(), 1e-20))
+
+
 class Scene:
     """Owns the GL program and buffers for one avatar. ``draw(weights, R, t)`` renders a frame
-    into the currently bound framebuffer."""
+    into the currently bound framebuffer.
 
-    def __init__(self, ctx, avatar: Avatar, size: tuple[int, int], blend: str = "cpu"):
+    Parameters
+    ----------
+    ctx : moderngl.Context
+    avatar : the avatar to show
+    size : (width, height) of the framebuffer
+    blend : ``auto`` | ``cpu`` | ``gpu``
+    """
+
+    def __init__(self, ctx, avatar: Avatar, size: tuple[int, int], blend: str = "auto",
+                 background=(0.09, 0.10, 0.13)):
         import moderngl
 
-        self.ctx, self.avatar, self.size, self.mode = ctx, avatar, size, blend
-        self.binding = avatar.binding()
-        self.blender = Blender(avatar)
-        self.prog = ctx.program(vertex_shader=VERT_CPU, fragment_shader=FRAG)
+        self.ctx, self.avatar, self.size = ctx, avatar, tuple(size)
+        self.mode = choose_blend(ctx, blend)
+        self.background = background
+        self.weights = WeightMap(avatar)
+        self._w = np.zeros(len(avatar.shape_names), np.float32)
         V = avatar.n_vertices
         self.faces = avatar.faces.astype(np.int32)
-        self.vbo_pos = ctx.buffer(reserve=V * 12, dynamic=True)
-        self.vbo_nrm = ctx.buffer(reserve=V * 12, dynamic=True)
         col = avatar.colors if avatar.colors is not None else np.full((V, 3), 0.8, np.float32)
         self.vbo_col = ctx.buffer(col.astype(np.float32).tobytes())
         self.ibo = ctx.buffer(self.faces.tobytes())
+        if self.mode == "cpu":
+            self.blender = Blender(avatar)
+            self.prog = ctx.program(vertex_shader=VERT_CPU, fragment_shader=FRAG)
+            self.vbo_pos = ctx.buffer(reserve=V * 12, dynamic=True)
+            self.vbo_nrm = ctx.buffer(reserve=V * 12, dynamic=True)
+        else:
+            self.prog = ctx.program(vertex_shader=VERT_GPU, fragment_shader=FRAG)
+            self.vbo_pos = ctx.buffer(avatar.vertices.astype(np.float32).tobytes())
+            self.vbo_nrm = ctx.buffer(avatar.normals.astype(np.float32).tobytes())
+            self.tex_pos = self._delta_texture(avatar.deltas)
+            self.tex_nrm = self._delta_texture(avatar.normal_deltas)
+            self.tex_pos.use(0)
+            self.tex_nrm.use(1)
+            self.prog["pos_deltas"].value = 0
+            self.prog["nrm_deltas"].value = 1
+            self.prog["n_vertices"].value = V
+            self.prog["n_active"].value = 0
         self.vao = ctx.vertex_array(self.prog, [(self.vbo_pos, "3f", "in_pos"), (self.vbo_nrm, "3f", "in_normal"),
                                                 (self.vbo_col, "3f", "in_color")], self.ibo)
-        self._pos = np.empty((V, 3), np.float32)
-        # frame the head: centre and distance from its bounding box
-        lo, hi = avatar.vertices.min(0), avatar.vertices.max(0)
+        self.cull = self._can_cull(avatar)
+        self._frame_camera()
+        self.ctx.enable(moderngl.DEPTH_TEST)
+        self.prog["key"].value = (0.35, 0.55, 1.0)
+        self.prog["fill"].value = (-0.6, 0.1, 0.6)
+
+    def _can_cull(self, avatar: Avatar) -> bool:
+        """Cull back faces when the winding is consistent and mostly outward (then hidden faces
+        cost nothing); otherwise draw both sides."""
+        if avatar.meta.get("double_sided") is True:
+            return False
+        return consistent_winding(avatar.faces) > 0.97 and outward_winding(avatar.vertices, avatar.faces) > 0.55
+
+    def _delta_texture(self, deltas: np.ndarray):
+        S, V = deltas.shape[:2]
+        n = max(1, S * V)
+        rows = -(-n // TEX_WIDTH)
+        if rows > self.ctx.info.get("GL_MAX_TEXTURE_SIZE", 16384):
+            raise RuntimeError(f"{S} shapes × {V} vertices do not fit a texture here: use --blend cpu")
+        data = np.zeros((rows * TEX_WIDTH, 3), np.float32)
+        data[:S * V] = deltas.reshape(-1, 3)
+        tex = self.ctx.texture((TEX_WIDTH, rows), 3, data.tobytes(), dtype="f4")
+        import moderngl
+        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        return tex
+
+    def _frame_camera(self) -> None:
+        lo, hi = self.avatar.vertices.min(0), self.avatar.vertices.max(0)
         self.centre = (lo + hi) / 2
-        radius = float(np.linalg.norm(hi - lo)) / 2
-        aspect = size[0] / size[1]
-        self.proj = perspective(30.0, aspect, radius * 0.5, radius * 8)
-        self.view = look_at(self.centre + np.array([0, 0, radius * 3.2]), self.centre)
-        ctx.enable(moderngl.DEPTH_TEST)
-        self.prog["light"].value = (0.3, 0.5, 1.0)
+        self.pivot = pivot(self.avatar.vertices)
+        radius = max(float(np.linalg.norm(hi - lo)) / 2, 1e-3)
+        aspect = self.size[0] / self.size[1]
+        fov = 30.0
+        # distance so the bounding sphere fits the shorter side
+        fit = radius / math.sin(math.radians(fov / 2)) * (1.0 if aspect >= 1 else 1.0 / aspect)
+        self.eye = self.centre + np.array([0.0, 0.0, fit * 0.92], np.float32)
+        self.proj = perspective(fov, aspect, fit * 0.2, fit * 4)
+        self.view = look_at(self.eye, self.centre)
+        self.prog["viewproj"].write((self.proj @ self.view).T.astype(np.float32).tobytes())
+        self.prog["eye"].value = tuple(float(v) for v in self.eye)
 
-    def update_mesh(self, w: np.ndarray) -> None:
-        """Blend on the CPU and upload positions and normals."""
-        pos = self.blender(w, self._pos)
-        self.vbo_pos.write(pos.tobytes())
-        self.vbo_nrm.write(vertex_normals(pos, self.faces).tobytes())
+    def resize(self, size: tuple[int, int]) -> None:
+        self.size = tuple(size)
+        self._frame_camera()
 
-    def draw(self, weights: dict[str, float], R: np.ndarray | None = None, t: np.ndarray | None = None,
-             background=(0.09, 0.10, 0.13)) -> None:
-        from ..avatar.model import weight_vector
+    def set_weights(self, weights: dict[str, float] | np.ndarray) -> None:
+        """Per-frame weights: ARKit- or rig-named ``{name: value}``, or the rig's ``(S,)`` vector."""
+        w = weights if isinstance(weights, np.ndarray) else self.weights(weights, self._w)
+        if self.mode == "cpu":
+            pos, nrm = self.blender(w, normalize=False)      # the shaders normalise
+            self.vbo_pos.write(pos)
+            self.vbo_nrm.write(nrm)
+            return
+        active = np.flatnonzero(np.abs(w) > ACTIVE_EPS)
+        if active.size > MAX_ACTIVE:
+            active = active[np.argsort(-np.abs(w[active]))[:MAX_ACTIVE]]
+        n = int(active.size)
+        self.prog["n_active"].value = n
+        if n:
+            ids = np.zeros(MAX_ACTIVE, np.int32)
+            ws = np.zeros(MAX_ACTIVE, np.float32)
+            ids[:n], ws[:n] = active, w[active]
+            self.prog["ids"].write(ids.tobytes())
+            self.prog["ws"].write(ws.tobytes())
 
-        self.update_mesh(weight_vector(self.avatar, weights, self.binding))
-        model = np.eye(4, dtype=np.float32)
-        if R is not None:
-            # rotate about the head's centre, then translate
-            model[:3, :3] = R
-            model[:3, 3] = self.centre - R @ self.centre + (np.zeros(3) if t is None else t)
-        mvp = self.proj @ self.view @ model
-        self.prog["mvp"].write(mvp.T.astype(np.float32).tobytes())
+    def draw(self, weights, R: np.ndarray | None = None, t: np.ndarray | None = None) -> None:
+        import moderngl
+
+        self.set_weights(weights)
+        model = model_matrix(np.eye(3) if R is None else R, np.zeros(3) if t is None else t, self.pivot)
         self.prog["model"].write(model.T.astype(np.float32).tobytes())
-        self.ctx.clear(*background, 1.0)
+        self.ctx.clear(*self.background, 1.0)
+        if self.cull:
+            self.ctx.enable(moderngl.CULL_FACE)
+        else:
+            self.ctx.disable(moderngl.CULL_FACE)
         self.vao.render()
