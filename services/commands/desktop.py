@@ -20,6 +20,7 @@ def register(sub) -> None:
     d.add_argument("--frames", type=int, default=120, help="frames to render headless")
     d.add_argument("--out", help="folder for headless PNG frames")
     d.add_argument("--demo", action="store_true", help="moving demo weights instead of the live stream")
+    d.add_argument("--sheet", metavar="PNG", help="write a contact sheet of every shape at weight 1 and exit")
     d.add_argument("--bench", action="store_true", help="render --frames with moving weights, print timing JSON")
     d.set_defaults(func=run)
 
@@ -28,6 +29,11 @@ def run(args) -> int:
     if args.frames is not None and args.frames < 1:
         raise SystemExit("ez3d desktop: --frames must be at least 1")
     s = settings_from(S.DesktopSettings, args)
+    if args.sheet:
+        import json
+        from ez3d.renderer.desktop.app import render_sheet
+        print(json.dumps(render_sheet(s, args.sheet, args.neutral, blend=args.blend)))
+        return 0
     from ez3d.renderer.desktop.app import main
     return main(s, headless=args.headless, frames=args.frames, out=args.out, bench=args.bench, blend=args.blend,
                 neutral=args.neutral, demo=args.demo)

@@ -189,3 +189,34 @@ def main(settings, headless: bool, frames: int, out: str | None, bench: bool, bl
     except AvatarError as e:
         log.error("%s", e)
         return 2
+
+
+def render_sheet(settings, path: str, neutral: str | None = None, tile: tuple[int, int] = (240, 240),
+                 shapes: list[str] | None = None, blend: str = "auto") -> dict:
+    """A contact sheet: the neutral, then every shape at weight 1, labelled, as one PNG (to
+    check a rig by eye)."""
+    import cv2
+
+    ctx = headless_context()
+    av = load_avatar(settings.avatar, neutral, cache_dir=Path(settings.data_dir) / "cache" / "avatars")
+    fbo = ctx.simple_framebuffer(tile, samples=0)
+    fbo.use()
+    scene = Scene(ctx, av, tile, blend)
+    names = shapes or list(av.shape_names)
+    cells = []
+    for name in ["neutral", *names]:
+        w = np.zeros(len(av.shape_names), np.float32)
+        if name != "neutral":
+            w[av.shape_names.index(name)] = 1.0
+        scene.draw(w)
+        img = np.ascontiguousarray(read_pixels(fbo, tile))
+        cv2.putText(img, name, (6, tile[1] - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.42, (235, 235, 235), 1, cv2.LINE_AA)
+        cells.append(img)
+    cols = 8
+    while len(cells) % cols:
+        cells.append(np.zeros_like(cells[0]))
+    rows = [np.concatenate(cells[i:i + cols], axis=1) for i in range(0, len(cells), cols)]
+    sheet = np.concatenate(rows, axis=0)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+    return {"sheet": str(path), "shapes": len(names), "vertices": av.n_vertices}
