@@ -1,7 +1,8 @@
 """glTF 2.0 with morph targets: GLB written for the browser, GLB/glTF read for ``--avatar``.
 
 Written (:func:`to_glb`): one mesh, one primitive: POSITION, NORMAL, COLOR_0 (when the avatar
-has colours), indices, and one morph target per shape with POSITION and NORMAL deltas, named in
+has colours), indices, and one morph target per shape with POSITION and NORMAL deltas (sparse
+accessors where a shape moves under 60 % of the vertices), named in
 ``mesh.extras.targetNames`` (the convention three.js' GLTFLoader reads into
 ``morphTargetDictionary``). ``asset.extras.ez3d`` tells how the mesh should be drawn
 (``double_sided``).
@@ -31,6 +32,8 @@ MAX_GLB_BYTES = 512 * 1024 * 1024
 FLOAT, UINT32, UINT16, UINT8, INT16, INT8 = 5126, 5125, 5123, 5121, 5122, 5120
 _DTYPE = {FLOAT: np.float32, UINT32: np.uint32, UINT16: np.uint16, UINT8: np.uint8, INT16: np.int16, INT8: np.int8}
 _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
+SPARSE_EPS_POS = 1e-5        # cm: a morph target's vertices that move less are stored as zero
+SPARSE_EPS_NRM = 1e-4
 
 
 def _pad(b: bytes, fill: bytes = b"\0") -> bytes:
@@ -67,9 +70,34 @@ def to_glb(avatar: Avatar, double_sided: bool | None = None) -> bytes:
     idx = avatar.faces.astype(np.uint32).reshape(-1)
     indices = add(idx, 34963, UINT32, "SCALAR")
     nd = avatar.normal_deltas
-    targets = [{"POSITION": add(d.astype(np.float32), 34962, FLOAT, "VEC3", True),
-                "NORMAL": add(n.astype(np.float32), 34962, FLOAT, "VEC3")}
-               for d, n in zip(avatar.deltas, nd)]
+    nV = len(V)
+
+    def add_sparse(rows: np.ndarray, arr: np.ndarray, minmax: bool) -> int:
+        """A sparse accessor: zeros except ``arr[rows]`` (what most morph targets are)."""
+        nonlocal offset
+        acc = {"componentType": FLOAT, "count": nV, "type": "VEC3"}
+        if minmax:
+            sub = arr[rows] if len(rows) else np.zeros((1, 3), np.float32)
+            acc["min"] = [float(min(0.0, v)) for v in sub.min(0)]
+            acc["max"] = [float(max(0.0, v)) for v in sub.max(0)]
+        if len(rows):
+            iv = add(rows.astype(np.uint32), None, UINT32, "SCALAR")
+            vv = add(np.ascontiguousarray(arr[rows], np.float32), None, FLOAT, "VEC3")
+            acc["sparse"] = {"count": int(len(rows)),
+                             "indices": {"bufferView": accessors[iv]["bufferView"], "componentType": UINT32},
+                             "values": {"bufferView": accessors[vv]["bufferView"]}}
+            del accessors[vv], accessors[iv]               # only their bufferViews are needed
+        accessors.append(acc)
+        return len(accessors) - 1
+
+    targets = []
+    for d, n in zip(avatar.deltas, nd):
+        rows = np.flatnonzero((np.abs(d).max(1) > SPARSE_EPS_POS) | (np.abs(n).max(1) > SPARSE_EPS_NRM))
+        if len(rows) < 0.6 * nV:
+            targets.append({"POSITION": add_sparse(rows, d, True), "NORMAL": add_sparse(rows, n, False)})
+        else:
+            targets.append({"POSITION": add(d.astype(np.float32), 34962, FLOAT, "VEC3", True),
+                            "NORMAL": add(n.astype(np.float32), 34962, FLOAT, "VEC3")})
     ds = bool(avatar.meta.get("double_sided", True) if double_sided is None else double_sided)
     prim = {"attributes": attrs, "indices": indices, "mode": 4, "material": 0}
     if targets:

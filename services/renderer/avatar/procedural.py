@@ -130,6 +130,15 @@ def _sphere(centre, r, nt=18, nphi=28):
     return np.asarray(centre) + r * d, _grid_faces(nt, nphi, wrap=True), d
 
 
+def _eyeball(centre, r, nt=26, nphi=28):
+    """A sphere whose pole looks forward (+z), so iris and pupil are rings around it."""
+    th = np.linspace(0.0, math.pi, nt)
+    ph = np.linspace(-math.pi, math.pi, nphi, endpoint=False)
+    T, P = np.meshgrid(th, ph, indexing="ij")
+    d = np.stack([np.sin(T) * np.cos(P), np.sin(T) * np.sin(P), np.cos(T)], -1).reshape(-1, 3)
+    return np.asarray(centre) + r * d, _grid_faces(nt, nphi, wrap=True), d
+
+
 def _cap(centre, r, t0, t1, nt=8, nphi=22, phi_span=math.pi * 0.8):
     """A piece of sphere around ``centre``: polar angles t0..t1 from +y, azimuth ±phi_span/2 around +z."""
     th = np.linspace(t0, t1, nt)
@@ -203,14 +212,14 @@ def build() -> Avatar:
         cz = float(_surface_z(sx * EYE_X, EYE_Y)) - 0.9
         c = np.array([sx * EYE_X, EYE_Y, cz])
         eye_c[side] = c
-        v, f, d = _sphere(c, EYE_R)
+        v, f, d = _eyeball(c, EYE_R)
         col = np.tile(np.array(SCLERA, np.float32), (len(v), 1))
-        col[d[:, 2] > 0.86] = IRIS
-        col[d[:, 2] > 0.965] = PUPIL
+        col[d[:, 2] > math.cos(math.radians(28))] = IRIS
+        col[d[:, 2] > math.cos(math.radians(12))] = PUPIL
         b.add(f"eye{side}", v, f, col, lower=0, outward=c)
-        lv, lf = _cap(c, EYE_R * 1.10, 0.0, math.radians(64), nt=9, nphi=22)
+        lv, lf = _cap(c, EYE_R * 1.2, 0.0, math.radians(80), nt=10, nphi=22)
         b.add(f"lid{side}", lv, lf, LID, lower=0, outward=c)
-        lv, lf = _cap(c, EYE_R * 1.08, math.radians(126), math.radians(165), nt=5, nphi=22)
+        lv, lf = _cap(c, EYE_R * 1.15, math.radians(124), math.radians(165), nt=5, nphi=22)
         b.add(f"lowlid{side}", lv, lf, LID, lower=0, outward=c)
         # brow: a ribbon above the eye, from inner (t=0) to outer (t=1)
         t = np.linspace(0, 1, 16)
@@ -359,11 +368,23 @@ def _shapes(V: np.ndarray, b: _Builder, eye_c: dict) -> dict[str, np.ndarray]:
             d[mask] = axis(V[mask], c, math.radians(deg)) - V[mask]
             return d
 
-        S[f"eyeBlink{side}"] = turn(lid, 74) + turn(low, -12)
-        S[f"eyeWide{side}"] = turn(lid, -16) + turn(low, 6)
-        S[f"eyeSquint{side}"] = turn(lid, 22) + turn(low, -26) + S[f"cheekSquint{side}"] * 0.4
-        S[f"eyeLookUp{side}"] = turn(ball, -24) + turn(lid, -10)
-        S[f"eyeLookDown{side}"] = turn(ball, 24) + turn(lid, 18) + turn(low, 6)
+        def close(mask, deg):
+            """The upper lid's edge turns ``deg`` while its root stays: each ring of the lid
+            turns in proportion to its angle from the top (the lid stretches, as a lid does)."""
+            q = V[mask] - c
+            theta = np.arccos(np.clip(q[:, 1] / np.linalg.norm(q, axis=1), -1, 1))
+            ang = np.radians(deg) * theta / theta.max()
+            cs, sn = np.cos(ang), np.sin(ang)
+            d = zero()
+            d[mask] = np.stack([0 * ang, cs * q[:, 1] - sn * q[:, 2], sn * q[:, 1] + cs * q[:, 2]], 1) + c - V[mask]
+            d[mask, 0] = 0.0
+            return d
+
+        S[f"eyeBlink{side}"] = close(lid, 64) + turn(low, -10)
+        S[f"eyeWide{side}"] = close(lid, -16) + turn(low, 6)
+        S[f"eyeSquint{side}"] = close(lid, 22) + turn(low, -26) + S[f"cheekSquint{side}"] * 0.4
+        S[f"eyeLookUp{side}"] = turn(ball, -24) + close(lid, -10)
+        S[f"eyeLookDown{side}"] = turn(ball, 24) + close(lid, 16) + turn(low, 6)
         S[f"eyeLookIn{side}"] = turn(ball, -sx * 28, _rot_y)
         S[f"eyeLookOut{side}"] = turn(ball, sx * 28, _rot_y)
     return S

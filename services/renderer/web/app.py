@@ -3,8 +3,13 @@ the avatar as GLB, and three.js served from the npm package installed beside thi
 
 ``/ws`` sends one JSON text message per solved frame (``?format=msgpack`` for binary):
 ``{"type": "blendshapes", "seq", "frame", "t_capture", "ok", "mono", "weights": {name: value},
-"head": {"q": [x, y, z, w], "t": [x, y, z]}}``. The audience socket is read-only: whatever a
-client sends is read and thrown away.
+"head": {"q": [x, y, z, w], "t": [x, y, z]}}``; a late joiner gets the current state at once
+(``"snapshot": true`` when it came from the solver's snapshot). When the operator picks another
+avatar: ``{"type": "avatar", "url", "name", "version"}``. Each frame is encoded once for every
+client; a slow client skips frames and never slows the others (:mod:`.hub`). The audience
+socket is read-only: what a client sends is read and thrown away.
+
+Routes of the operator console: :mod:`.operator`; avatars: :mod:`.avatars`.
 """
 from __future__ import annotations
 
@@ -14,45 +19,61 @@ import time
 from contextlib import asynccontextmanager
 from pathlib import Path
 
-from fastapi import FastAPI, HTTPException, Request, WebSocket, WebSocketDisconnect
+from fastapi import FastAPI, Request, WebSocket
 from fastapi.responses import FileResponse, Response
 from fastapi.staticfiles import StaticFiles
 
 from ez3d.shared.settings import WebSettings
 
-from ..avatar.gltf import to_glb
-from ..avatar.loader import load_avatar
-from .hub import Hub
+from . import avatars as avatars_mod
+from . import operator as operator_mod
+from .hub import Frame, Hub
 from .relay import Relay
 
 log = logging.getLogger("ez3d.web")
 HERE = Path(__file__).parent
 STATIC = HERE / "static"
-THREE = HERE / "node_modules" / "three"
-MAX_INCOMING = 4096           # bytes an audience client may send in one message before it is closed
+NODE_MODULES = HERE / "node_modules"
+THREE = NODE_MODULES / "three"
+MAX_OPERATORS = 16
 
 
-def create_app(settings: WebSettings, avatar_path: str | None = None) -> FastAPI:
+def create_app(settings: WebSettings, avatar_path: str | None = None, neutral: str | None = None) -> FastAPI:
     if not (THREE / "build" / "three.module.js").is_file():
         raise RuntimeError(f"three.js is not installed in {THREE.parent}: run scripts/bootstrap.sh "
                            f"(or `npm ci` in {HERE})")
-    hub = Hub(settings.max_clients)
-    state = {"glb": to_glb(load_avatar(avatar_path)), "avatar": avatar_path or "ez3d-default"}
+    token = settings.token.get_secret_value() if settings.token else None
+    hub = Hub(settings.max_clients, sticky=("frame",))
+    operators = Hub(MAX_OPERATORS, sticky=("frame", "preview", "status"))
+    library = avatars_mod.AvatarLibrary(settings.data_dir, avatar_path, neutral)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        relay = Relay(settings, hub, asyncio.get_running_loop())
+        import httpx
+
+        app.state.http = httpx.AsyncClient()
+        relay = Relay(settings, hub, asyncio.get_running_loop(), operators)
         app.state.relay = relay
         relay.start()
         try:
             yield
         finally:
             relay.stop()
+            await app.state.http.aclose()
 
-    app = FastAPI(title="EZ3D web", version="1", lifespan=lifespan)
-    app.state.hub = hub
+    app = FastAPI(title="EZ3D web", version="1", lifespan=lifespan,
+                  description="Audience page, operator console, the /ws stream and the avatar.")
+    app.state.hub, app.state.operators, app.state.library = hub, operators, library
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     app.mount("/vendor/three", StaticFiles(directory=THREE), name="three")
+
+    def avatar_changed(entry, version: int) -> None:
+        hub.publish(Frame({"type": "avatar", "url": f"/api/avatar.glb?v={version}", "name": entry.name,
+                           "version": version}), "avatar")
+        log.info("avatar: %s (%s)", entry.name, entry.kind)
+
+    app.include_router(avatars_mod.router(library, token, avatar_changed))
+    app.include_router(operator_mod.router(STATIC, operators, token, settings.rest_url))
 
     @app.get("/", include_in_schema=False)
     def audience():
@@ -60,22 +81,24 @@ def create_app(settings: WebSettings, avatar_path: str | None = None) -> FastAPI
 
     @app.get("/favicon.ico", include_in_schema=False)
     def favicon():
-        return Response(status_code=204)
-
-    @app.get("/api/avatar.glb")
-    def avatar_glb():
-        return Response(state["glb"], media_type="model/gltf-binary", headers={"Cache-Control": "no-cache"})
+        return FileResponse(STATIC / "favicon.svg", media_type="image/svg+xml")
 
     @app.get("/api/status")
     def status(request: Request) -> dict:
         relay = request.app.state.relay
         return {"service": "web", "clients": len(hub.clients), "frames": hub.frames, "rejected": hub.rejected,
-                "avatar": state["avatar"], "relay": relay.status(), "time": time.monotonic()}
+                "audience": hub.describe(), "operators": len(operators.clients), "avatar": library.current.name,
+                "relay": relay.status(), "time": time.monotonic()}
+
+    @app.get("/api/status/clients")
+    def clients() -> list[dict]:
+        """Per audience socket: messages sent, skipped (a slow client), pending (at most one per kind)."""
+        return [c.describe() for c in hub.clients]
 
     @app.websocket("/ws")
     async def ws(websocket: WebSocket):
         binary = websocket.query_params.get("format") == "msgpack"
-        client = hub.add(binary)
+        client = hub.add(binary, peer=f"{websocket.client.host if websocket.client else '?'}")
         if client is None:
             await websocket.close(code=1013, reason="server full")
             return
@@ -86,11 +109,7 @@ def create_app(settings: WebSettings, avatar_path: str | None = None) -> FastAPI
                 msg = await websocket.receive()
                 if msg["type"] == "websocket.disconnect":
                     break
-                size = len(msg.get("text") or "") + len(msg.get("bytes") or b"")
-                if size > MAX_INCOMING:
-                    await websocket.close(code=1009, reason="audience sockets are read-only")
-                    break
-        except (WebSocketDisconnect, RuntimeError):
+        except Exception:
             pass
         finally:
             sender.cancel()
@@ -99,11 +118,18 @@ def create_app(settings: WebSettings, avatar_path: str | None = None) -> FastAPI
     return app
 
 
-def main(settings: WebSettings, avatar: str | None = None) -> int:
+def main(settings: WebSettings, avatar: str | None = None, neutral: str | None = None) -> int:
     import uvicorn
 
-    app = create_app(settings, avatar)
-    log.info("web: http://%s:%d/ (audience), /ws; following %s", settings.bind, settings.web_port, settings.solver_connect)
+    from ..avatar.loader import AvatarError
+
+    try:
+        app = create_app(settings, avatar, neutral)
+    except AvatarError as e:
+        log.error("%s", e)
+        return 2
+    log.info("web: http://%s:%d/ (audience), /operator, /ws; following %s", settings.bind, settings.web_port,
+             settings.solver_connect)
     uvicorn.run(app, host=settings.bind, port=settings.web_port, log_level="warning", ws_max_size=1 << 16,
                 ws_ping_interval=10, ws_ping_timeout=10)
     return 0

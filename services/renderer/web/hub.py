@@ -1,14 +1,19 @@
-"""Fan-out to browsers: each client holds only the newest message (a slot), never a queue.
+"""Fan-out to browsers: each client holds only the newest message of each kind (a slot), never
+a queue.
 
-The relay encodes a frame once (JSON text and, lazily, msgpack) and drops it into every slot; a
-client's sender task wakes up and sends what its slot holds *now*. A slow or stuck client
-therefore skips frames, its memory stays one message, and the others never wait for it.
+The relay encodes a frame once (JSON text and, lazily, msgpack: :class:`Frame`) and drops it
+into every client's slot for its kind (``frame`` for weights, ``avatar`` when the avatar changes,
+``preview``/``status`` on the operator socket); a client's sender task wakes up and sends what its
+slots hold *now*. A slow or stuck client therefore skips frames (it always gets the newest), its
+memory stays one message per kind, and the others never wait for it: every client has its own
+sender task, and a send that blocks only blocks that task.
 """
 from __future__ import annotations
 
 import asyncio
 import json
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -17,7 +22,7 @@ import msgpack
 
 @dataclass
 class Frame:
-    """One solved frame as browsers get it, encoded once for all clients."""
+    """One message as browsers get it, encoded once for all clients (on first use)."""
 
     data: dict[str, Any]
     _text: str | None = None
@@ -39,65 +44,91 @@ class Frame:
 @dataclass(eq=False)
 class Client:
     binary: bool = False
-    slot: Frame | None = None
+    slots: dict[str, Frame] = field(default_factory=dict)
     event: asyncio.Event = field(default_factory=asyncio.Event)
     sent: int = 0
     skipped: int = 0
+    since: float = field(default_factory=time.monotonic)
+    peer: str = ""
+
+    def offer(self, kind: str, frame: Frame) -> None:
+        if kind in self.slots:
+            self.skipped += 1                  # the previous one was never sent: dropped
+        self.slots[kind] = frame
+        self.event.set()
+
+    def describe(self) -> dict:
+        return {"peer": self.peer, "binary": self.binary, "sent": self.sent, "skipped": self.skipped,
+                "pending": len(self.slots), "age_s": round(time.monotonic() - self.since, 1)}
 
 
 class Hub:
-    def __init__(self, max_clients: int = 1000):
+    """The clients of one socket route and the latest message of each kind.
+
+    Parameters
+    ----------
+    max_clients : sockets accepted at once; the next is refused (and counted)
+    sticky : kinds a late joiner gets at once (the current state), e.g. ``("frame",)``
+    """
+
+    def __init__(self, max_clients: int = 1000, sticky: tuple[str, ...] = ("frame",)):
         self.clients: set[Client] = set()
         self.max_clients = max_clients
-        self.latest: Frame | None = None
+        self.sticky = sticky
+        self.latest: dict[str, Frame] = {}
         self.frames = 0
         self.rejected = 0
+        self.sends_failed = 0
 
-    def add(self, binary: bool = False) -> Client | None:
+    def add(self, binary: bool = False, peer: str = "") -> Client | None:
         if len(self.clients) >= self.max_clients:
             self.rejected += 1
             return None
-        c = Client(binary)
-        if self.latest is not None:           # a late joiner gets the current state at once
-            c.slot = self.latest
-            c.event.set()
+        c = Client(binary, peer=peer)
+        for kind in self.sticky:               # a late joiner gets the current state at once
+            if kind in self.latest:
+                c.offer(kind, self.latest[kind])
         self.clients.add(c)
         return c
 
     def remove(self, c: Client) -> None:
         self.clients.discard(c)
 
-    def publish(self, frame: Frame) -> None:
-        """Called on the event loop for every new frame."""
-        self.latest = frame
-        self.frames += 1
+    def publish(self, frame: Frame, kind: str = "frame") -> None:
+        """Called on the event loop for every new message."""
+        self.latest[kind] = frame
+        if kind == "frame":
+            self.frames += 1
         for c in self.clients:
-            if c.event.is_set():
-                c.skipped += 1                 # the previous frame was never sent: dropped
-            c.slot = frame
-            c.event.set()
+            c.offer(kind, frame)
 
     async def sender(self, c: Client, send_text, send_bytes) -> None:
         """Runs per client until its socket closes (a failed send ends it quietly)."""
         try:
-            await self._send_loop(c, send_text, send_bytes)
+            while True:
+                await c.event.wait()
+                c.event.clear()
+                while c.slots:
+                    kind = next(iter(c.slots))
+                    f = c.slots.pop(kind)
+                    if c.binary:
+                        await send_bytes(f.packed)
+                    else:
+                        await send_text(f.text)
+                    c.sent += 1
+        except asyncio.CancelledError:
+            raise
         except Exception:
-            pass
+            self.sends_failed += 1
 
-    async def _send_loop(self, c: Client, send_text, send_bytes) -> None:
-        while True:
-            await c.event.wait()
-            c.event.clear()
-            f = c.slot
-            if f is None:
-                continue
-            if c.binary:
-                await send_bytes(f.packed)
-            else:
-                await send_text(f.text)
-            c.sent += 1
+    def describe(self) -> dict:
+        skipped = [c.skipped for c in self.clients]
+        return {"clients": len(self.clients), "frames": self.frames, "rejected": self.rejected,
+                "sends_failed": self.sends_failed, "skipped_total": int(sum(skipped)),
+                "skipped_max": int(max(skipped, default=0))}
 
 
 def finite(x: float, nd: int = 4) -> float:
+    """``x`` rounded to ``nd`` digits, 0.0 when it is NaN or infinite (JSON has neither)."""
     x = float(x)
     return round(x, nd) if math.isfinite(x) else 0.0

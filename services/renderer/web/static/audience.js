@@ -1,63 +1,140 @@
 // The audience viewer: full window, read-only, smooth (eases towards the newest weights at the
-// display's rate), back to neutral with a discreet notice when the signal is lost.
+// display's rate), back to neutral with a discreet notice when the signal is lost, a new avatar
+// when the operator picks one.
+//
+// Light on a machine without a GPU: when WebGL runs on a software rasteriser (SwiftShader,
+// llvmpipe), the page draws at most SOFT_FPS frames a second at a reduced resolution with a
+// cheaper material; everywhere it draws only when something moved.
 import * as THREE from "three";
-import { loadAvatar, applyWeights, applyHead } from "/static/avatar.js";
+import { loadAvatar, applyWeights, applyHead, disposeAvatar } from "/static/avatar.js";
 import { Stream, wsUrl } from "/static/stream.js";
 
-const renderer = new THREE.WebGLRenderer({ antialias: true });
-renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
+const SOFT_FPS = 24;                 // frames a second drawn on a software rasteriser
+const SOFT_SCALE = 0.5;              // ... at this fraction of the window's resolution
+const EASE_LIVE_S = 0.035, EASE_LOST_S = 0.4;
+const STILL = 1e-3;                  // weights closer than this to their target count as arrived
+
+function probeRenderer() {
+  try {
+    const gl = document.createElement("canvas").getContext("webgl2") || document.createElement("canvas").getContext("webgl");
+    if (!gl) return { name: "none", software: false };
+    const ext = gl.getExtension("WEBGL_debug_renderer_info");
+    const name = String(ext ? gl.getParameter(ext.UNMASKED_RENDERER_WEBGL) : gl.getParameter(gl.RENDERER));
+    gl.getExtension("WEBGL_lose_context")?.loseContext();
+    return { name, software: /swiftshader|llvmpipe|softpipe|software|lavapipe/i.test(name) };
+  } catch { return { name: "unknown", software: false }; }
+}
+
+const probe = probeRenderer();
+const soft = probe.software || new URLSearchParams(location.search).has("soft");
+const renderer = new THREE.WebGLRenderer({ antialias: !soft, powerPreference: "high-performance" });
+const pixelRatio = () => (soft ? SOFT_SCALE : Math.min(window.devicePixelRatio || 1, 2));
+renderer.setPixelRatio(pixelRatio());
 renderer.setSize(window.innerWidth, window.innerHeight);
 document.body.prepend(renderer.domElement);
 
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x16181f);
-scene.add(new THREE.HemisphereLight(0xffffff, 0x404050, 1.6));
-const key = new THREE.DirectionalLight(0xffffff, 2.0);
+scene.add(new THREE.HemisphereLight(0xfff4ea, 0x303040, soft ? 1.1 : 1.4));
+const key = new THREE.DirectionalLight(0xffffff, soft ? 1.5 : 2.0);
 key.position.set(0.4, 0.6, 1.0);
 scene.add(key);
-const camera = new THREE.PerspectiveCamera(30, window.innerWidth / window.innerHeight, 1, 1000);
+const fill = new THREE.DirectionalLight(0xb8c8ff, 0.6);
+fill.position.set(-0.8, 0.1, 0.6);
+scene.add(fill);
+const camera = new THREE.PerspectiveCamera(30, window.innerWidth / window.innerHeight, 1, 2000);
 
-const state = { target: {}, current: {}, head: null, rest: null, live: false };
-window.ez3d = state;                        // for tests and the curious
+const state = {
+  target: {}, current: {}, head: null, rest: null, live: false, frames: 0, renders: 0, snapshot: false,
+  software: soft, renderer: probe.name, avatar: null, avatarVersion: 0, maxFps: soft ? SOFT_FPS : 0,
+  influences() {                     // {morph name: influence} of the first morphing mesh, for tests
+    const m = state.avatar?.meshes[0]?.mesh;
+    if (!m) return {};
+    return Object.fromEntries(Object.entries(m.morphTargetDictionary).map(([n, i]) => [n, m.morphTargetInfluences[i]]));
+  },
+};
+window.ez3d = state;                 // for tests and the curious
 
-const avatar = await loadAvatar("/api/avatar.glb");
-scene.add(avatar.root);
-const r = avatar.size.length() / 2;
-camera.position.set(0, 0, r * 3.4);
-camera.lookAt(0, 0, 0);
-state.avatar = avatar;
+function frameCamera(av) {
+  const r = av.size.length() / 2;
+  const fit = r / Math.sin(THREE.MathUtils.degToRad(camera.fov / 2)) * (camera.aspect >= 1 ? 1 : 1 / camera.aspect);
+  camera.near = fit * 0.1; camera.far = fit * 5;
+  camera.position.set(0, 0, fit * 0.82);
+  camera.lookAt(0, 0, 0);
+  camera.updateProjectionMatrix();
+}
+
+let dirty = true;
+async function showAvatar(url) {
+  const av = await loadAvatar(url, { cheap: soft });
+  if (state.avatar) { scene.remove(state.avatar.root); disposeAvatar(state.avatar); }
+  state.avatar = av;
+  state.current = {};
+  scene.add(av.root);
+  frameCamera(av);
+  dirty = true;
+}
+await showAvatar("/api/avatar.glb");
 
 const signal = document.getElementById("signal");
 new Stream(wsUrl(), {
   onFrame(m) {
     state.target = m.weights;
     if (m.ok) { state.head = m.head; if (!state.rest) state.rest = m.head.t; }
-    state.frames = (state.frames || 0) + 1;
+    state.frames += 1;
+    state.snapshot = !!m.snapshot;
+    state.seq = m.seq;
+    dirty = true;
+  },
+  onMessage(m) {
+    if (m.type === "avatar" && m.version !== state.avatarVersion) {
+      state.avatarVersion = m.version;
+      showAvatar(m.url).catch((e) => console.warn("could not load the new avatar", e));
+    }
   },
   onSignal(live) {
     state.live = live;
     signal.classList.toggle("hidden", live);
-    if (!live) { for (const k in state.target) state.target[k] = 0; }
+    dirty = true;
   },
 });
 
-let last = performance.now();
+let last = performance.now(), lastDraw = 0, moving = true;
 function frame(now) {
-  const dt = Math.min(0.1, (now - last) / 1000); last = now;
-  const k = 1 - Math.exp(-dt / (state.live ? 0.035 : 0.4));   // ease faster live, slowly to neutral
-  for (const [n, v] of Object.entries(state.target)) {
-    const c = state.current[n] ?? 0;
-    state.current[n] = c + (v - c) * k;
-  }
-  applyWeights(avatar, state.current);
-  if (state.head && state.live) applyHead(avatar, state.head, state.rest, 0.5);
-  renderer.render(scene, camera);
   requestAnimationFrame(frame);
+  if (state.maxFps && now - lastDraw < 1000 / state.maxFps - 2) return;
+  const dt = Math.min(0.1, (now - last) / 1000); last = now;
+  if (!dirty && !moving) return;                 // nothing moved: nothing to draw
+  dirty = false;
+  const k = 1 - Math.exp(-dt / (state.live ? EASE_LIVE_S : EASE_LOST_S));
+  const target = state.live ? state.target : {};
+  let still = true;
+  for (const n of new Set([...Object.keys(state.current), ...Object.keys(target)])) {
+    const c = state.current[n] ?? 0, v = target[n] ?? 0;
+    const next = c + (v - c) * k;
+    state.current[n] = next;
+    if (Math.abs(v - next) > STILL) still = false;
+  }
+  const av = state.avatar;
+  applyWeights(av, state.current);
+  if (state.live && state.head) {
+    applyHead(av, state.head, state.rest);
+  } else {                                        // ease the head back to rest
+    av.head.quaternion.slerp(new THREE.Quaternion(), k);
+    av.head.position.lerp(av.rest, k);
+    if (av.head.quaternion.angleTo(new THREE.Quaternion()) > 1e-3) still = false;
+  }
+  moving = !still;
+  renderer.render(scene, camera);
+  state.renders += 1;
+  lastDraw = now;
 }
 requestAnimationFrame(frame);
 
 window.addEventListener("resize", () => {
   camera.aspect = window.innerWidth / window.innerHeight;
-  camera.updateProjectionMatrix();
+  renderer.setPixelRatio(pixelRatio());
   renderer.setSize(window.innerWidth, window.innerHeight);
+  if (state.avatar) frameCamera(state.avatar);
+  dirty = true;
 });

@@ -1,45 +1,72 @@
-// The avatar in the browser: load the GLB, find its morph targets, apply weights by name,
-// follow the head pose (solver camera frame → avatar frame: flip y and z).
+// The avatar in the browser: load the GLB, find its morph targets, apply weights by name
+// (never by position), follow the head pose: the solver's camera frame → the avatar's glTF frame
+// (flip y and z: q → (x, −y, −z, w)); it turns about a pivot low in the neck, as on the desktop
+// (ez3d/renderer/pose.py: PIVOT_HEIGHT, TRANSLATE_SCALE).
 import * as THREE from "three";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
 import { binding } from "/static/names.js";
 
-export async function loadAvatar(url) {
+export const PIVOT_HEIGHT = 0.35;
+export const TRANSLATE_SCALE = 0.5;
+
+export async function loadAvatar(url, { cheap = false } = {}) {
   const gltf = await new GLTFLoader().loadAsync(url);
   const meshes = [];
+  const extras = gltf.parser?.json?.asset?.extras?.ez3d || {};
   gltf.scene.traverse((o) => {
-    if (o.isMesh && o.morphTargetDictionary) {
-      meshes.push({ mesh: o, bind: binding(o.morphTargetDictionary) });
-      o.material.vertexColors = !!o.geometry.attributes.color;
-      o.material.side = THREE.DoubleSide;
-    }
+    if (!o.isMesh) return;
+    const old = o.material;
+    const opts = { vertexColors: !!o.geometry.attributes.color, color: old.color || 0xffffff,
+                   side: extras.double_sided === false ? THREE.FrontSide : THREE.DoubleSide };
+    // on a software rasteriser the cheaper Lambert model; physically based shading otherwise
+    o.material = cheap ? new THREE.MeshLambertMaterial(opts)
+                       : new THREE.MeshStandardMaterial({ ...opts, roughness: 0.62, metalness: 0.0 });
+    old.dispose?.();
+    if (o.morphTargetDictionary) meshes.push({ mesh: o, bind: binding(o.morphTargetDictionary) });
   });
   const box = new THREE.Box3().setFromObject(gltf.scene);
-  const pivot = new THREE.Group();
+  const size = box.getSize(new THREE.Vector3());
   const centre = box.getCenter(new THREE.Vector3());
-  gltf.scene.position.sub(centre);
-  pivot.add(gltf.scene);
-  return { root: pivot, meshes, size: box.getSize(new THREE.Vector3()), names: Object.keys(meshes[0]?.bind || {}) };
+  const pivot = new THREE.Vector3(centre.x, box.min.y + PIVOT_HEIGHT * size.y, centre.z);
+  const root = new THREE.Group();             // at the pivot; the model hangs from it
+  root.position.copy(pivot).sub(centre);
+  gltf.scene.position.copy(pivot).multiplyScalar(-1);
+  root.add(gltf.scene);
+  const holder = new THREE.Group();           // centred on the avatar, for the camera
+  holder.add(root);
+  const names = new Set();
+  for (const { bind } of meshes) for (const n of Object.keys(bind)) names.add(n);
+  return { root: holder, head: root, rest: root.position.clone(), meshes, size, names: [...names], gltf };
 }
 
 export function applyWeights(avatar, weights) {
   for (const { mesh, bind } of avatar.meshes) {
     const inf = mesh.morphTargetInfluences;
-    for (const [name, value] of Object.entries(weights)) {
+    for (const name in weights) {
       const idx = bind[name];
       if (!idx) continue;                        // a shape this rig does not have: skipped
-      for (const i of idx) inf[i] = value;
+      const v = weights[name];
+      for (const i of idx) inf[i] = v;
     }
   }
 }
 
 const q = new THREE.Quaternion();
-export function applyHead(avatar, head, rest, scale = 1.0) {
+export function applyHead(avatar, head, rest, scale = TRANSLATE_SCALE) {
   if (!head) return;
   const [x, y, z, w] = head.q;
-  q.set(x, -y, -z, w).normalize();
-  avatar.root.quaternion.copy(q);
+  q.set(x, -y, -z, w);
+  if (q.lengthSq() < 1e-12) q.set(0, 0, 0, 1);
+  avatar.head.quaternion.copy(q.normalize());
+  const t = head.t;
   if (rest) {
-    avatar.root.position.set((head.t[0] - rest[0]) * scale, -(head.t[1] - rest[1]) * scale, -(head.t[2] - rest[2]) * scale);
+    avatar.head.position.set(avatar.rest.x + (t[0] - rest[0]) * scale, avatar.rest.y - (t[1] - rest[1]) * scale,
+                             avatar.rest.z - (t[2] - rest[2]) * scale);
   }
+}
+
+export function disposeAvatar(avatar) {
+  avatar.root.traverse((o) => {
+    if (o.isMesh) { o.geometry.dispose(); o.material.dispose(); }
+  });
 }

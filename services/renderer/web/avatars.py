@@ -1,0 +1,192 @@
+"""The avatars the web server can show, the one it shows now (as GLB), and their routes.
+
+- ``GET /api/avatar.glb``: the current avatar as GLB (gzip when the browser takes it; ``ETag``
+  is its version); OBJ pose sets are converted once, when chosen;
+- ``GET /api/avatars``: ``{"current", "version", "avatars": [{"name", "kind", "source"}]}``:
+  the built-in head, the one given with ``--avatar``, and everything in ``<data_dir>/avatars/``
+  (pose-set folders and ``.glb``/``.gltf`` files);
+- ``PUT /api/avatars/current`` ``{"name"}`` (operator token): show another one; every open
+  page is told (``{"type": "avatar", "url", "name", "version"}`` on ``/ws``) and reloads it;
+- ``POST /api/avatars`` (operator token, multipart ``file``): add a ``.glb`` or a ``.zip`` of a
+  pose set (its OBJs and MTLs); it is checked before it is kept.
+"""
+from __future__ import annotations
+
+import asyncio
+import gzip
+import io
+import logging
+import re
+import shutil
+import threading
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from fastapi import APIRouter, Depends, HTTPException, Request, UploadFile
+from fastapi.responses import Response
+from pydantic import BaseModel, ConfigDict, Field
+
+from ez3d.shared.auth import require_token
+
+from ..avatar.gltf import to_glb
+from ..avatar.loader import DEFAULT, AvatarError, load_avatar
+
+log = logging.getLogger("ez3d.web")
+MAX_UPLOAD_BYTES = 256 * 1024 * 1024
+NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\- ]{0,63}$")
+
+
+@dataclass
+class Entry:
+    name: str
+    kind: str                 # builtin | pose-set | gltf
+    path: str | None
+
+    def describe(self) -> dict:
+        return {"name": self.name, "kind": self.kind, "source": self.path or "built in"}
+
+
+class AvatarLibrary:
+    """Where avatars come from and which one is shown; conversion to GLB happens once per choice."""
+
+    def __init__(self, data_dir: Path, start: str | None = None, neutral: str | None = None):
+        self.dir = Path(data_dir) / "avatars"
+        self.cache = Path(data_dir) / "cache" / "avatars"
+        self.neutral = neutral
+        self.start = None if not start or start in (DEFAULT, "ez3d-default") else str(start)
+        self.version = 0
+        self._lock = threading.Lock()
+        entry = self._entry_for(self.start) if self.start else Entry(DEFAULT, "builtin", None)
+        self.current: Entry = entry
+        self.glb, self.glb_gz = self._convert(entry)
+
+    @staticmethod
+    def _entry_for(path: str) -> Entry:
+        p = Path(path)
+        kind = "pose-set" if p.is_dir() else "gltf"
+        return Entry(p.stem if kind == "gltf" else p.name, kind, str(p))
+
+    def entries(self) -> list[Entry]:
+        out = [Entry(DEFAULT, "builtin", None)]
+        if self.start:
+            out.append(self._entry_for(self.start))
+        if self.dir.is_dir():
+            for p in sorted(self.dir.iterdir()):
+                if p.is_dir() and any(q.suffix.lower() == ".obj" for q in p.iterdir()):
+                    out.append(Entry(p.name, "pose-set", str(p)))
+                elif p.suffix.lower() in (".glb", ".gltf"):
+                    out.append(Entry(p.stem, "gltf", str(p)))
+        seen, unique = set(), []
+        for e in out:
+            if e.name not in seen:
+                seen.add(e.name)
+                unique.append(e)
+        return unique
+
+    def _convert(self, e: Entry) -> tuple[bytes, bytes]:
+        av = load_avatar(e.path, self.neutral if e.path == self.start else None, cache_dir=self.cache)
+        glb = to_glb(av)
+        return glb, gzip.compress(glb, 6)
+
+    def select(self, name: str) -> Entry:
+        e = next((x for x in self.entries() if x.name == name), None)
+        if e is None:
+            raise KeyError(name)
+        glb, gz = self._convert(e)             # raises AvatarError: the current one stays
+        with self._lock:
+            self.current, self.glb, self.glb_gz = e, glb, gz
+            self.version += 1
+        return e
+
+    def add(self, filename: str, data: bytes) -> Entry:
+        """Keep an uploaded ``.glb``/``.gltf`` or ``.zip`` pose set after checking it loads."""
+        stem, suffix = Path(filename).stem, Path(filename).suffix.lower()
+        if not NAME.match(stem or ""):
+            raise AvatarError(f"{filename!r}: name an avatar with letters, digits, '-', '_' or '.'")
+        self.dir.mkdir(parents=True, exist_ok=True)
+        if suffix in (".glb", ".gltf"):
+            from ..avatar.gltf import avatar_from_doc, parse
+            avatar_from_doc(parse(data, filename), stem, filename)          # raises if it is not usable
+            target = self.dir / f"{stem}{suffix}"
+            target.write_bytes(data)
+            return Entry(stem, "gltf", str(target))
+        if suffix != ".zip":
+            raise AvatarError(f"{filename!r}: upload a .glb/.gltf file or a .zip of a pose set's OBJs")
+        target = self.dir / stem
+        if target.exists():
+            raise AvatarError(f"an avatar called {stem!r} exists already")
+        tmp = self.dir / f".{stem}.upload"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        try:
+            try:
+                z = zipfile.ZipFile(io.BytesIO(data))
+            except zipfile.BadZipFile:
+                raise AvatarError(f"{filename!r}: not a zip file") from None
+            total = 0
+            for info in z.infolist():
+                base = Path(info.filename).name
+                if info.is_dir() or Path(base).suffix.lower() not in (".obj", ".mtl") or not NAME.match(Path(base).stem):
+                    continue
+                total += info.file_size
+                if total > 4 * MAX_UPLOAD_BYTES:
+                    raise AvatarError(f"{filename!r}: unpacks to more than {4 * MAX_UPLOAD_BYTES >> 20} MiB")
+                (tmp / base).write_bytes(z.read(info))
+            load_avatar(str(tmp), cache_dir=None)            # raises AvatarError naming the bad file
+            tmp.rename(target)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        return Entry(stem, "pose-set", str(target))
+
+    def describe(self) -> dict:
+        return {"current": self.current.name, "version": self.version,
+                "avatars": [e.describe() for e in self.entries()]}
+
+
+class Choice(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(min_length=1, max_length=64)
+
+
+def router(library: AvatarLibrary, token: str | None, on_change) -> APIRouter:
+    r = APIRouter(tags=["avatars"])
+    operator = require_token(token)
+
+    @r.get("/api/avatar.glb")
+    def avatar_glb(request: Request):
+        etag = f'"v{library.version}"'
+        headers = {"Cache-Control": "no-cache", "ETag": etag, "Vary": "Accept-Encoding"}
+        if request.headers.get("if-none-match") == etag:
+            return Response(status_code=304, headers=headers)
+        if "gzip" in request.headers.get("accept-encoding", ""):
+            return Response(library.glb_gz, media_type="model/gltf-binary", headers={**headers, "Content-Encoding": "gzip"})
+        return Response(library.glb, media_type="model/gltf-binary", headers=headers)
+
+    @r.get("/api/avatars")
+    def list_avatars() -> dict:
+        return library.describe()
+
+    @r.put("/api/avatars/current", dependencies=[Depends(operator)])
+    async def choose(c: Choice) -> dict:
+        try:
+            e = await asyncio.to_thread(library.select, c.name)
+        except KeyError:
+            raise HTTPException(404, f"no avatar called {c.name!r}") from None
+        except AvatarError as err:
+            raise HTTPException(422, str(err)) from None
+        on_change(e, library.version)
+        return library.describe()
+
+    @r.post("/api/avatars", dependencies=[Depends(operator)], status_code=201)
+    async def upload(file: UploadFile) -> dict:
+        data = await file.read(MAX_UPLOAD_BYTES + 1)
+        if len(data) > MAX_UPLOAD_BYTES:
+            raise HTTPException(413, f"avatar uploads are limited to {MAX_UPLOAD_BYTES >> 20} MiB")
+        try:
+            e = await asyncio.to_thread(library.add, file.filename or "avatar", data)
+        except AvatarError as err:
+            raise HTTPException(422, str(err)) from None
+        return e.describe()
+
+    return r
