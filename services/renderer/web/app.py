@@ -97,23 +97,7 @@ def create_app(settings: WebSettings, avatar_path: str | None = None, neutral: s
 
     @app.websocket("/ws")
     async def ws(websocket: WebSocket):
-        binary = websocket.query_params.get("format") == "msgpack"
-        client = hub.add(binary, peer=f"{websocket.client.host if websocket.client else '?'}")
-        if client is None:
-            await websocket.close(code=1013, reason="server full")
-            return
-        await websocket.accept()
-        sender = asyncio.create_task(hub.sender(client, websocket.send_text, websocket.send_bytes))
-        try:
-            while True:                         # read and ignore: the audience is read-only
-                msg = await websocket.receive()
-                if msg["type"] == "websocket.disconnect":
-                    break
-        except Exception:
-            pass
-        finally:
-            sender.cancel()
-            hub.remove(client)
+        await hub.serve(websocket, binary=websocket.query_params.get("format") == "msgpack")
 
     return app
 

@@ -121,6 +121,26 @@ class Hub:
         except Exception:
             self.sends_failed += 1
 
+    async def serve(self, websocket, binary: bool = False, full_reason: str = "server full") -> None:
+        """Serve one (not yet accepted) Starlette WebSocket until it closes: a slot, a sender
+        task, and a read loop that throws away whatever the client sends."""
+        client = self.add(binary, peer=websocket.client.host if websocket.client else "?")
+        if client is None:
+            await websocket.close(code=1013, reason=full_reason)
+            return
+        await websocket.accept()
+        sender = asyncio.create_task(self.sender(client, websocket.send_text, websocket.send_bytes))
+        try:
+            while True:                       # read and ignore: these sockets are read-only
+                msg = await websocket.receive()
+                if msg["type"] == "websocket.disconnect":
+                    break
+        except Exception:
+            pass
+        finally:
+            sender.cancel()
+            self.remove(client)
+
     def describe(self) -> dict:
         skipped = [c.skipped for c in self.clients]
         return {"clients": len(self.clients), "frames": self.frames, "rejected": self.rejected,

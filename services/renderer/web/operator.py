@@ -15,7 +15,6 @@
 """
 from __future__ import annotations
 
-import asyncio
 import logging
 
 from fastapi import APIRouter, Depends, Request, WebSocket
@@ -48,22 +47,7 @@ def router(static_dir, operators: Hub, token: str | None, rest_url: str) -> APIR
         if not auth.check(token, websocket.query_params.get("token")):
             await websocket.close(code=4401, reason="operator token required")
             return
-        client = operators.add(peer=f"{websocket.client.host if websocket.client else '?'}")
-        if client is None:
-            await websocket.close(code=1013, reason="too many operator consoles")
-            return
-        await websocket.accept()
-        sender = asyncio.create_task(operators.sender(client, websocket.send_text, websocket.send_bytes))
-        try:
-            while True:
-                msg = await websocket.receive()
-                if msg["type"] == "websocket.disconnect":
-                    break
-        except Exception:
-            pass
-        finally:
-            sender.cancel()
-            operators.remove(client)
+        await operators.serve(websocket, full_reason="too many operator consoles")
 
     @r.api_route("/api/solver/{path:path}", methods=["GET", "POST", "PUT", "DELETE", "PATCH"],
                  dependencies=[Depends(operator)], tags=["solver proxy"])
