@@ -288,7 +288,7 @@ def _shapes(V: np.ndarray, b: _Builder, eye_c: dict) -> dict[str, np.ndarray]:
     # share fades over a band, so the cheeks stretch instead of tearing
     inside = np.clip(1 - (x / (1.08 * MOUTH_W)) ** 2, 0, 1) ** 0.6     # an oval opening, corners held
     fade = _smooth((MOUTH_Y + 0.4 - y) / 2.0)
-    jaw = (inside * L + (1 - inside) * fade) * np.maximum(surf, 0)
+    jaw = (inside * L + (1 - inside) * fade) * np.where(face, _smooth((z + 4.0) / 7.0), 0.0)   # smooth in depth
     jaw = np.where(b.mask("teethLower", "tongue"), 1.0, jaw)
     jaw = np.where(b.mask("mouth"), L, jaw)
     jaw = np.where(b.mask("teethUpper"), 0.0, jaw)

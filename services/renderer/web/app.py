@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import socket
 import time
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -36,6 +37,7 @@ STATIC = HERE / "static"
 NODE_MODULES = HERE / "node_modules"
 THREE = NODE_MODULES / "three"
 MAX_OPERATORS = 16
+SEND_BUFFER = 128 * 1024      # bytes the kernel may hold for one client (see listening_socket)
 
 
 def create_app(settings: WebSettings, avatar_path: str | None = None, neutral: str | None = None) -> FastAPI:
@@ -114,6 +116,21 @@ def main(settings: WebSettings, avatar: str | None = None, neutral: str | None =
         return 2
     log.info("web: http://%s:%d/ (audience), /operator, /ws; following %s", settings.bind, settings.web_port,
              settings.solver_connect)
-    uvicorn.run(app, host=settings.bind, port=settings.web_port, log_level="warning", ws_max_size=1 << 16,
-                ws_ping_interval=10, ws_ping_timeout=10)
+    config = uvicorn.Config(app, host=settings.bind, port=settings.web_port, log_level="warning",
+                            ws_max_size=1 << 16, ws_ping_interval=10, ws_ping_timeout=10)
+    uvicorn.Server(config).run(sockets=[listening_socket(settings.bind, settings.web_port)])
     return 0
+
+
+def listening_socket(host: str, port: int) -> socket.socket:
+    """The server's socket, with a bounded send buffer that every accepted connection inherits:
+    a client that stops reading holds at most :data:`SEND_BUFFER` bytes in the kernel (and one
+    message per kind in the hub) before it skips frames."""
+    fam = socket.AF_INET6 if ":" in host else socket.AF_INET
+    s = socket.socket(fam, socket.SOCK_STREAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER)
+    s.bind((host, port))
+    s.listen(2048)
+    s.set_inheritable(True)
+    return s

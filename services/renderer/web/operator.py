@@ -45,6 +45,7 @@ def router(static_dir, operators: Hub, token: str | None, rest_url: str) -> APIR
     @r.websocket("/ws/operator")
     async def ws_operator(websocket: WebSocket):
         if not auth.check(token, websocket.query_params.get("token")):
+            await websocket.accept()                 # so that the page learns why (close code 4401)
             await websocket.close(code=4401, reason="operator token required")
             return
         await operators.serve(websocket, full_reason="too many operator consoles")

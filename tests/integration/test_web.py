@@ -1,0 +1,276 @@
+"""`ez3d web` as a real process on private ports, fed by real ZeroMQ in the solver's format:
+the /ws contract (JSON and msgpack), the late joiner's snapshot, a client that never reads,
+the read-only audience socket, the operator socket and token, the solver proxy, avatars."""
+from __future__ import annotations
+
+import asyncio
+import base64
+import io
+import json
+import os
+import signal
+import socket
+import subprocess
+import threading
+import time
+import urllib.error
+import urllib.request
+import zipfile
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+import msgpack
+import pytest
+
+from ..conftest import ez3d_cmd, free_port, http_json, port_open, wait_for
+from ..renderer_bus import BusSolver
+
+pytestmark = pytest.mark.integration
+TOKEN = "test-token-123"
+
+
+class Echo(BaseHTTPRequestHandler):
+    """Stands in for the solver's REST on its port: answers what it was asked, as JSON."""
+
+    def _answer(self):
+        n = int(self.headers.get("content-length") or 0)
+        body = self.rfile.read(n).decode() if n else ""
+        code = 404 if self.path.startswith("/api/missing") else 200
+        out = json.dumps({"method": self.command, "path": self.path, "auth": self.headers.get("authorization"),
+                          "body": body, "detail": "Not Found" if code == 404 else None}).encode()
+        self.send_response(code)
+        self.send_header("content-type", "application/json")
+        self.send_header("content-length", str(len(out)))
+        self.end_headers()
+        self.wfile.write(out)
+
+    do_GET = do_PUT = do_POST = _answer
+
+    def log_message(self, *a):
+        pass
+
+
+@pytest.fixture(scope="module")
+def web(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("web")
+    ports = {k: free_port() for k in ("solver_port", "snapshot_port", "rest_port", "web_port")}
+    bus = BusSolver(ports["solver_port"], ports["snapshot_port"], rate=30)
+    bus.weights = {"jawOpen": 0.25}
+    rest = ThreadingHTTPServer(("127.0.0.1", ports["rest_port"]), Echo)
+    threading.Thread(target=rest.serve_forever, daemon=True).start()
+    env = {**os.environ, **{f"EZ3D_{k.upper()}": str(v) for k, v in ports.items()},
+           "EZ3D_TOKEN": TOKEN, "EZ3D_DATA_DIR": str(tmp / "data")}
+    log = open(tmp / "web.log", "w")
+    proc = subprocess.Popen(ez3d_cmd("web"), env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        wait_for(lambda: port_open(ports["web_port"]) or proc.poll() is not None, 60, 0.2, "ez3d web to listen")
+        assert proc.poll() is None, (tmp / "web.log").read_text()[-800:]
+        yield {"base": f"http://127.0.0.1:{ports['web_port']}", "ws": f"ws://127.0.0.1:{ports['web_port']}",
+               "bus": bus, "proc": proc, "tmp": tmp, **ports}
+    finally:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+        bus.close()
+        rest.shutdown()
+
+
+async def collect(url, seconds, n_max=10_000, send=None):
+    import websockets
+    out = []
+    async with websockets.connect(url, max_size=2 ** 24) as ws:
+        if send:
+            for m in send:
+                await ws.send(m)
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and len(out) < n_max:
+            try:
+                raw = await asyncio.wait_for(ws.recv(), max(0.01, end - time.monotonic()))
+            except asyncio.TimeoutError:
+                break
+            out.append((time.monotonic(), raw))
+    return out
+
+
+def request(url, method="GET", body=None, token=None, headers=None):
+    h = dict(headers or {})
+    if token:
+        h["Authorization"] = f"Bearer {token}"
+    data = body if isinstance(body, bytes) or body is None else json.dumps(body).encode()
+    if data is not None and "Content-Type" not in h:
+        h["Content-Type"] = "application/json"
+    req = urllib.request.Request(url, data=data, method=method, headers=h)
+    try:
+        with urllib.request.urlopen(req, timeout=60) as r:
+            return r.status, r.read(), dict(r.headers)
+    except urllib.error.HTTPError as e:
+        return e.code, e.read(), dict(e.headers)
+
+
+def test_late_joiner_gets_the_snapshot_then_the_stream_in_both_encodings(web):
+    bus = web["bus"]
+    bus.pause(True)                                       # the solver holds still: only its state
+    time.sleep(0.3)
+    first = asyncio.run(collect(web["ws"] + "/ws", 1.5, n_max=1))
+    assert first, "no message at join although the solver has a state"
+    m = json.loads(first[0][1])
+    assert m["type"] == "blendshapes" and m["weights"]["jawOpen"] == pytest.approx(0.25)
+    bus.weights = {"jawOpen": 0.75, "eyeBlinkLeft": 1.0}
+    bus.pause(False)
+    if bus._thread is None:
+        bus.start()
+    msgs = [json.loads(r) for _, r in asyncio.run(collect(web["ws"] + "/ws", 2.0))]
+    live = [x for x in msgs if not x.get("snapshot")]
+    assert len(live) >= 40
+    x = live[-1]
+    assert set(x) >= {"type", "seq", "t_capture", "weights", "head", "frame", "ok", "mono"}
+    assert x["weights"]["jawOpen"] == pytest.approx(0.75) and len(x["weights"]) == 52
+    assert x["head"] == {"q": [0.0, 0.0, 0.0, 1.0], "t": [0.0, 0.0, 50.0]}
+    assert [y["seq"] for y in live] == sorted(y["seq"] for y in live)
+    packed = asyncio.run(collect(web["ws"] + "/ws?format=msgpack", 1.0))
+    y = msgpack.unpackb(packed[-1][1])
+    assert isinstance(packed[-1][1], bytes) and y["type"] == "blendshapes" and y["weights"]["eyeBlinkLeft"] == 1.0
+
+
+def test_a_client_that_never_reads_skips_frames_and_slows_nobody(web):
+    """A socket that completes the handshake and then never reads: its slot keeps only the newest
+    frame (pending ≤ 1 per kind) while a normal client still gets every frame."""
+    bus = web["bus"]
+    bus.weights = {n: 0.5 for n in ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "browInnerUp")}
+    if bus._thread is None:
+        bus.start()
+    bus.pause(False)
+    s = socket.socket()
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)     # before connecting: a small window
+    s.connect(("127.0.0.1", web["web_port"]))
+    key = base64.b64encode(os.urandom(16)).decode()
+    s.sendall((f"GET /ws HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
+    assert b"101" in s.recv(200)
+    try:
+        # the kernel's and the WebSocket library's buffers take a few hundred kB, then it stalls
+        stuck_id = lambda cs: max(cs, key=lambda c: c["skipped"] * 1000 - c["age_s"])
+        wait_for(lambda: stuck_id(http_json(web["base"] + "/api/status/clients"))["skipped"] > 5, 15, 0.5,
+                 "the reader-less client to stall")
+        a = stuck_id(http_json(web["base"] + "/api/status/clients"))
+        sent0 = bus.sent
+        msgs = asyncio.run(collect(web["ws"] + "/ws", 3.0))
+        published = bus.sent - sent0
+        assert len(msgs) >= 0.85 * published, f"the reading client got {len(msgs)} of {published}"
+        b = [c for c in http_json(web["base"] + "/api/status/clients") if c["age_s"] >= a["age_s"] - 0.5]
+        b = max(b, key=lambda c: c["skipped"])
+        assert b["sent"] - a["sent"] <= 2, (a, b)                   # nothing more went out to it …
+        assert b["skipped"] - a["skipped"] >= 0.8 * published       # … it skipped the frames instead
+        assert b["pending"] <= 1                                    # and holds one message, not a queue
+    finally:
+        s.close()
+
+
+def test_the_audience_socket_ignores_what_clients_send(web):
+    msgs = asyncio.run(collect(web["ws"] + "/ws", 1.5, send=["hello", json.dumps({"type": "set", "weights": {"jawOpen": 9}}),
+                                                           b"\x00" * 1000]))
+    assert len(msgs) > 20
+    assert all(json.loads(r)["weights"].get("jawOpen", 0) <= 1 for _, r in msgs)
+
+
+def test_operator_socket_needs_the_token_and_carries_raw_weights_previews_and_status(web):
+    import websockets
+
+    async def refused():
+        async with websockets.connect(web["ws"] + "/ws/operator?token=wrong") as ws:
+            await ws.recv()
+    with pytest.raises(websockets.exceptions.ConnectionClosed) as e:
+        asyncio.run(refused())
+    assert e.value.rcvd.code == 4401
+    msgs = [json.loads(r) for _, r in asyncio.run(collect(web["ws"] + f"/ws/operator?token={TOKEN}", 2.5))]
+    kinds = {m["type"] for m in msgs}
+    assert {"weights", "preview", "status"} <= kinds, kinds
+    w = next(m for m in msgs if m["type"] == "weights")
+    assert len(w["names"]) == len(w["weights"]) == len(w["raw"]) == 52 and w["quality"] == [9.5, 8.0]
+    assert w["raw"] != w["weights"]
+    p = next(m for m in msgs if m["type"] == "preview")
+    assert p["images"]["left"].startswith("data:image/jpeg;base64,") and len(p["landmarks"]["left"]) == 68
+    assert p["landmarks"]["right"] is None and p["size"] == [160, 120]
+
+
+def test_solver_proxy_passes_through_with_the_token_and_explains_failures(web):
+    base = web["base"]
+    code, body, _ = request(base + "/api/solver/filters")
+    assert code == 401
+    code, body, _ = request(base + "/api/solver/filters/jawOpen?x=1", "PUT", {"filter": "hanning"}, token=TOKEN)
+    assert code == 200
+    echo = json.loads(body)
+    assert echo["method"] == "PUT" and echo["path"] == "/api/filters/jawOpen?x=1"
+    assert echo["auth"] == f"Bearer {TOKEN}" and json.loads(echo["body"]) == {"filter": "hanning"}
+    code, body, _ = request(base + "/api/solver/missing", token=TOKEN)
+    assert code == 404                                   # the solver's own answer, unchanged
+
+
+def test_avatars_list_switch_and_upload(web):
+    import websockets
+    base = web["base"]
+    av = http_json(base + "/api/avatars")
+    assert av["current"] == "default" and av["avatars"][0]["kind"] == "builtin"
+    code, glb, headers = request(base + "/api/avatar.glb")
+    assert code == 200 and glb[:4] == b"glTF"
+    code, _, _ = request(base + "/api/avatars/current", "PUT", {"name": "default"})
+    assert code == 401
+    # upload a small pose set as a zip, then a broken one
+    from ..unit.test_avatar import grid, write_obj
+    V, quads = grid()
+    tmp = web["tmp"]
+    (tmp / "zp").mkdir()
+    write_obj(tmp / "zp" / "neutral.obj", V, quads)
+    write_obj(tmp / "zp" / "jawOpen.obj", V - [0, 0.5, 0])
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        for f in ("neutral.obj", "jawOpen.obj"):
+            z.write(tmp / "zp" / f, f"set/{f}")
+
+    def upload(name, data):
+        boundary = "XyZ"
+        body = (f"--{boundary}\r\nContent-Disposition: form-data; name=\"file\"; filename=\"{name}\"\r\n"
+                f"Content-Type: application/octet-stream\r\n\r\n").encode() + data + f"\r\n--{boundary}--\r\n".encode()
+        return request(base + "/api/avatars", "POST", body, token=TOKEN,
+                       headers={"Content-Type": f"multipart/form-data; boundary={boundary}"})
+    code, body, _ = upload("sheet.zip", buf.getvalue())
+    assert code == 201, body
+    bad = io.BytesIO()
+    with zipfile.ZipFile(bad, "w") as z:
+        z.writestr("neutral.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+        z.writestr("jawOpen.obj", "v 0 0 0\n")
+    code, body, _ = upload("broken.zip", bad.getvalue())
+    assert code == 422 and b"jawOpen.obj" in body
+    names = [a["name"] for a in http_json(base + "/api/avatars")["avatars"]]
+    assert "sheet" in names and "broken" not in names
+
+    async def switch():
+        async with websockets.connect(web["ws"] + "/ws") as ws:
+            await ws.recv()
+            code, body, _ = await asyncio.to_thread(request, base + "/api/avatars/current", "PUT", {"name": "sheet"}, TOKEN)
+            assert code == 200 and json.loads(body)["current"] == "sheet"
+            for _ in range(200):
+                m = json.loads(await asyncio.wait_for(ws.recv(), 5))
+                if m["type"] == "avatar":
+                    return m
+    m = asyncio.run(switch())
+    assert m["name"] == "sheet" and m["url"].startswith("/api/avatar.glb")
+    code, glb, headers = request(base + m["url"], headers={"Accept-Encoding": "gzip"})
+    headers = {k.lower(): v for k, v in headers.items()}
+    assert code == 200 and headers.get("content-encoding") == "gzip"
+    import gzip
+    from ez3d.renderer.avatar.gltf import avatar_from_doc, parse
+    back = avatar_from_doc(parse(gzip.decompress(glb)), "x", "x")
+    assert back.shape_names == ["jawOpen"] and back.n_vertices == len(V)
+    code, body, _ = request(base + "/api/avatars/current", "PUT", {"name": "nope"}, token=TOKEN)
+    assert code == 404
+    request(base + "/api/avatars/current", "PUT", {"name": "default"}, token=TOKEN)
+
+
+def test_status_counts_frames_and_the_pages_are_served(web):
+    st = http_json(web["base"] + "/api/status")
+    assert st["service"] == "web" and st["relay"]["frames"] > 10 and st["relay"]["signal"] is True
+    for path in ("/", "/operator", "/vendor/three/build/three.module.js", "/static/audience.js", "/favicon.ico"):
+        code, body, _ = request(web["base"] + path)
+        assert code == 200 and body, path
