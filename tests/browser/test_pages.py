@@ -5,16 +5,13 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
-import shutil
-import signal
 import subprocess
-import time
 import urllib.request
 
 import pytest
 
 from ..conftest import ez3d_cmd, free_port, http_json, port_open, wait_for
-from ..renderer_bus import BusSolver
+from ..renderer_bus import BusSolver, stop_process as stop
 
 pytestmark = pytest.mark.browser
 CHROMIUM = "/usr/bin/chromium"
@@ -33,15 +30,6 @@ def start_web(env, log_path):
     wait_for(lambda: port_open(int(env["EZ3D_WEB_PORT"])) or proc.poll() is not None, 60, 0.2, "ez3d web")
     assert proc.poll() is None, open(log_path).read()[-800:]
     return proc
-
-
-def stop(proc):
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
 
 
 @pytest.fixture(scope="module")

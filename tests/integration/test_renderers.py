@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
 import subprocess
 import time
@@ -14,7 +13,7 @@ import pytest
 from pythonosc.osc_bundle import OscBundle
 
 from ..conftest import ez3d_cmd, free_port, shared_data
-from ..renderer_bus import BusSolver
+from ..renderer_bus import BusSolver, stop_process as stop
 
 pytestmark = pytest.mark.integration
 
@@ -27,16 +26,6 @@ def bus():
     b.env = {**os.environ, **{f"EZ3D_{k.upper()}": str(v) for k, v in ports.items()}}
     yield b
     b.close()
-
-
-def stop(proc):
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5)
 
 
 def receive_bundles(sock, seconds):

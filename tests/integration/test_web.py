@@ -8,7 +8,6 @@ import base64
 import io
 import json
 import os
-import signal
 import socket
 import subprocess
 import threading
@@ -22,7 +21,7 @@ import msgpack
 import pytest
 
 from ..conftest import ez3d_cmd, free_port, http_json, port_open, wait_for
-from ..renderer_bus import BusSolver
+from ..renderer_bus import BusSolver, stop_process
 
 pytestmark = pytest.mark.integration
 TOKEN = "test-token-123"
@@ -67,11 +66,7 @@ def web(tmp_path_factory):
         yield {"base": f"http://127.0.0.1:{ports['web_port']}", "ws": f"ws://127.0.0.1:{ports['web_port']}",
                "bus": bus, "proc": proc, "tmp": tmp, **ports}
     finally:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
+        stop_process(proc)
         bus.close()
         rest.shutdown()
 

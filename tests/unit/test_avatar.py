@@ -1,6 +1,4 @@
 """Avatars: OBJ pose sets, glTF in and out, normals, blending, name binding, the built-in head."""
-import math
-import struct
 
 import numpy as np
 import pytest
@@ -32,7 +30,7 @@ def write_obj(path, V, faces=(), style="plain", material=None):
     if material:
         lines.append("mtllib m.mtl")
     lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in V]
-    lines += [f"vt 0.5 0.5" for _ in V]
+    lines += ["vt 0.5 0.5" for _ in V]
     if material:
         lines.append(f"usemtl {material}")
     for f in faces:

@@ -74,7 +74,6 @@ def to_glb(avatar: Avatar, double_sided: bool | None = None) -> bytes:
 
     def add_sparse(rows: np.ndarray, arr: np.ndarray, minmax: bool) -> int:
         """A sparse accessor: zeros except ``arr[rows]`` (what most morph targets are)."""
-        nonlocal offset
         acc = {"componentType": FLOAT, "count": nV, "type": "VEC3"}
         if minmax:
             sub = arr[rows] if len(rows) else np.zeros((1, 3), np.float32)
