@@ -1,0 +1,54 @@
+"""``ez3d bench TARGET``: performance benchmarks (figures for BENCHMARKS.md; never timed tests).
+
+Targets: ``web`` (audience fan-out over /ws, one server or several behind nginx) and
+``desktop`` (the desktop renderer's frame rate, CPU and shader blending side by side).
+"""
+from __future__ import annotations
+
+import json
+
+
+def register(sub) -> None:
+    b = sub.add_parser("bench", help="performance benchmarks: web (audience fan-out), desktop (frame rate)")
+    t = b.add_subparsers(dest="target", metavar="TARGET", required=True)
+    w = t.add_parser("web", help="audience fan-out: sockets, frame rate, delivery latency")
+    w.add_argument("--clients", type=int, default=200, help="WebSocket clients (default 200)")
+    w.add_argument("--rate", type=float, default=60.0, help="frames per second published (default 60)")
+    w.add_argument("--seconds", type=float, default=10.0, help="measuring time (default 10)")
+    w.add_argument("--servers", type=int, default=1, help="ez3d web processes; more than 1 puts nginx in front")
+    w.add_argument("--procs", type=int, default=2, help="client processes (default 2)")
+    w.set_defaults(func=run_web)
+    d = t.add_parser("desktop", help="desktop renderer frames/s, CPU and shader blending side by side")
+    d.add_argument("--avatar", help="pose-set folder or GLB (default: the built-in head)")
+    d.add_argument("--size", default="1280x720", help="WxH (default 1280x720)")
+    d.add_argument("--frames", type=int, default=240)
+    d.add_argument("--blend", choices=["both", "cpu", "gpu"], default="both")
+    d.add_argument("--data-dir", dest="data_dir", default=".ez3d")
+    d.set_defaults(func=run_desktop)
+
+
+def run_web(args) -> int:
+    from ez3d.renderer.web.bench import main
+    return main(args)
+
+
+def run_desktop(args) -> int:
+    from pathlib import Path
+
+    from ez3d.renderer.avatar.loader import load_avatar
+    from ez3d.renderer.desktop.app import bench_scene
+    from ez3d.shared.gl import headless_context
+
+    size = tuple(int(v) for v in args.size.split("x"))
+    ctx = headless_context()
+    av = load_avatar(args.avatar, cache_dir=Path(args.data_dir) / "cache" / "avatars")
+    fbo = ctx.simple_framebuffer(size, samples=0)
+    modes = ["cpu", "gpu"] if args.blend == "both" else [args.blend]
+    res = {m: bench_scene(ctx, fbo, av, size, args.frames, m) for m in modes}
+    out = {"avatar": av.name, "vertices": av.n_vertices, "shapes": len(av.shape_names), "size": list(size),
+           "renderer": ctx.info.get("GL_RENDERER"),
+           **{m: {k: r[k] for k in ("fps", "ms_p50", "ms_p99")} for m, r in res.items()}}
+    if len(res) == 2:
+        out["cpu_over_gpu"] = round(res["cpu"]["fps"] / res["gpu"]["fps"], 2)
+    print(json.dumps(out), flush=True)
+    return 0
