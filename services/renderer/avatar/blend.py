@@ -13,6 +13,22 @@ import numpy as np
 from .model import Avatar
 
 ACTIVE_EPS = 1e-4           # weights smaller than this are treated as 0
+_BLAS_LIMITED = False
+
+
+def single_thread_blas() -> None:
+    """Let BLAS use one thread in this process. The per-frame product is memory-bound, so a
+    second thread gains nothing, and on a busy machine its spin-waiting costs dearly (ICT head,
+    2 busy cores: p90 8 ms with one thread, 32 ms with two)."""
+    global _BLAS_LIMITED
+    if _BLAS_LIMITED:
+        return
+    _BLAS_LIMITED = True
+    try:
+        from threadpoolctl import threadpool_limits
+        threadpool_limits(1, user_api="blas")
+    except Exception:          # no threadpoolctl, or no BLAS it knows: the default threads stay
+        pass
 
 
 class Blender:
@@ -23,6 +39,7 @@ class Blender:
     """
 
     def __init__(self, avatar: Avatar, normals: bool = True):
+        single_thread_blas()
         self.avatar = avatar
         S, V = len(avatar.shape_names), avatar.n_vertices
         self.V, self.normals = V, normals
