@@ -30,7 +30,7 @@ from typing import Callable
 from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
 from pythonosc.osc_message_builder import OscMessageBuilder
 
-from ez3d.shared import bus, topics as T
+from ez3d.shared import bus, keys, topics as T
 from ez3d.shared.bus import Subscriber
 from ez3d.shared.metrics import Counters, RateMeter
 
@@ -141,8 +141,10 @@ class VmcSender:
         return bundle(out, qu, p, time.monotonic() - self.t0)
 
     def run(self) -> int:
-        sub = Subscriber(self.s.solver_connect, [T.BLENDSHAPES], hwm=4)
-        snap = bus.request(self.s.snapshot_connect, "snapshot", timeout_ms=300)
+        c = keys.for_settings(self.s, "vmc")
+        curve = c.as_client("solver") if c else None
+        sub = Subscriber(self.s.solver_connect, [T.BLENDSHAPES], hwm=4, curve=curve)
+        snap = bus.request(self.s.snapshot_connect, "snapshot", timeout_ms=300, curve=curve)
         if snap and "names" in snap:
             self._send(self.frame(dict(zip(snap["names"], snap["weights"])), (snap.get("head") or {}).get("q", self.q),
                                   (snap.get("head") or {}).get("t", self.t), bool(snap.get("ok"))))

@@ -20,7 +20,7 @@ pytestmark = pytest.mark.integration
 
 @pytest.fixture
 def bus():
-    ports = {"solver_port": free_port(), "snapshot_port": free_port()}
+    ports = {"solver_port": free_port(), "snapshot_port": free_port(), "clock_port": free_port()}
     b = BusSolver(ports["solver_port"], ports["snapshot_port"], rate=30)
     b.ports = ports
     b.env = {**os.environ, **{f"EZ3D_{k.upper()}": str(v) for k, v in ports.items()}}

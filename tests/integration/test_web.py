@@ -51,7 +51,7 @@ class Echo(BaseHTTPRequestHandler):
 @pytest.fixture(scope="module")
 def web(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("web")
-    ports = {k: free_port() for k in ("solver_port", "snapshot_port", "rest_port", "web_port")}
+    ports = {k: free_port() for k in ("solver_port", "snapshot_port", "clock_port", "rest_port", "web_port")}
     bus = BusSolver(ports["solver_port"], ports["snapshot_port"], rate=30)
     bus.weights = {"jawOpen": 0.25}
     rest = ThreadingHTTPServer(("127.0.0.1", ports["rest_port"]), Echo)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ez3d.shared import bus, topics as T
+from ez3d.shared import bus, keys, topics as T
 from ez3d.shared.bus import Subscriber
 from ez3d.shared.gl import headless_context
 
@@ -37,8 +37,8 @@ class LiveState:
     the stream stops for :data:`SIGNAL_LOST_S`, the face eases to neutral and the head to rest.
     """
 
-    def __init__(self, endpoint: str | None, snapshot_endpoint: str | None = None):
-        self.sub = Subscriber(endpoint, [T.BLENDSHAPES], hwm=4) if endpoint else None
+    def __init__(self, endpoint: str | None, snapshot_endpoint: str | None = None, curve: dict | None = None):
+        self.sub = Subscriber(endpoint, [T.BLENDSHAPES], hwm=4, curve=curve) if endpoint else None
         self.target: dict[str, float] = {}
         self.current: dict[str, float] = {}
         self.q, self.t, self.rest = [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0], None
@@ -47,7 +47,7 @@ class LiveState:
         self.frames = 0
         self._tick = time.monotonic()
         if self.sub is not None and snapshot_endpoint:
-            snap = bus.request(snapshot_endpoint, "snapshot", timeout_ms=300)
+            snap = bus.request(snapshot_endpoint, "snapshot", timeout_ms=300, curve=curve)
             if snap and "names" in snap:
                 self._take(snap["names"], snap["weights"], snap.get("head") or {}, bool(snap.get("ok")))
 
@@ -102,6 +102,12 @@ class LiveState:
         R, tt = to_avatar(self.cq, t, self.rest)
         return self.current, R, tt
 
+    @classmethod
+    def for_settings(cls, settings) -> "LiveState":
+        """Following the solver of ``settings`` (with the ``desktop`` CURVE keys when set)."""
+        c = keys.for_settings(settings, "desktop")
+        return cls(settings.solver_connect, settings.snapshot_connect, c.as_client("solver") if c else None)
+
     def close(self) -> None:
         if self.sub is not None:
             self.sub.close()
@@ -152,7 +158,7 @@ def run_headless(settings, size, frames: int, out: str | None, bench: bool, blen
         return bench_scene(ctx, fbo, av, size, frames, blend)
     fbo.use()
     scene = Scene(ctx, av, size, blend)
-    live = None if demo else LiveState(settings.solver_connect, settings.snapshot_connect)
+    live = None if demo else LiveState.for_settings(settings)
     outdir = Path(out) if out else None
     if outdir:
         outdir.mkdir(parents=True, exist_ok=True)

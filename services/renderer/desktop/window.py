@@ -77,7 +77,7 @@ def run_window(settings, size, blend: str = "auto", neutral: str | None = None, 
         scene = Scene(ctx, av, fb, blend)
         log.info("desktop: %s (%d vertices, %d shapes), blend %s on %s", av.name, av.n_vertices,
                  len(av.shape_names), scene.mode, ctx.info.get("GL_RENDERER"))
-        live = None if demo else LiveState(settings.solver_connect, settings.snapshot_connect)
+        live = None if demo else LiveState.for_settings(settings)
         state = {"full": bool(settings.fullscreen), "windowed": (100, 100, *size)}
 
         def on_key(w, key, scancode, action, mods):

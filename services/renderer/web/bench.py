@@ -164,7 +164,7 @@ def run(servers: int = 1, clients: int = 200, rate: float = 60.0, seconds: float
         for i in range(servers):
             port = free_port()
             env = {**os.environ, "EZ3D_SOLVER_PORT": str(solver_port), "EZ3D_SNAPSHOT_PORT": str(snapshot_port),
-                   "EZ3D_WEB_PORT": str(port), "EZ3D_REST_PORT": str(free_port()), "EZ3D_DATA_DIR": str(tmp / f"d{i}"),
+                   "EZ3D_WEB_PORT": str(port), "EZ3D_REST_PORT": str(free_port()), "EZ3D_CLOCK_PORT": str(free_port()), "EZ3D_DATA_DIR": str(tmp / f"d{i}"),
                    "EZ3D_MAX_CLIENTS": str(max(1000, clients * 2))}
             webs.append(subprocess.Popen([sys.executable, "-m", "ez3d", "web"], env=env, start_new_session=True,
                                          stdout=open(tmp / f"web{i}.log", "w"), stderr=subprocess.STDOUT))

@@ -9,6 +9,11 @@ snapshot, then apply updates newer than it) and hands each message to the hubs o
   ``type: "preview"`` with the JPEGs as base64;
 - ``status.solver`` → kept, and sent to operators once a second with the web server's own.
 
+With ``curve_dir`` set the bus sockets use the ``web`` CURVE keys (:mod:`ez3d.shared.keys`).
+Capture-to-relay latency is measured against the capture host's clock (the offset from
+:mod:`ez3d.shared.clock`, renewed every :data:`CLOCK_EVERY_S`; 0 when it does not answer,
+as on one host) and reported in ``/api/status`` (``relay.latency_ms``).
+
 A message that cannot be used is counted (``dropped.*``) and logged once; the loop goes on.
 """
 from __future__ import annotations
@@ -19,15 +24,16 @@ import logging
 import threading
 import time
 
-from ez3d.shared import bus, topics as T
+from ez3d.shared import bus, clock, keys, topics as T
 from ez3d.shared.bus import Subscriber
-from ez3d.shared.metrics import Counters, RateMeter
+from ez3d.shared.metrics import Counters, RateMeter, Window
 
 from .hub import Frame, Hub, finite
 
 log = logging.getLogger("ez3d.web")
 SIGNAL_LOST_S = 1.0
 PEER_GONE_S = 5.0
+CLOCK_EVERY_S = 30.0
 MAX_PREVIEW_BYTES = 512 * 1024
 
 
@@ -89,7 +95,12 @@ class Relay:
         self.rate = RateMeter()
         self.last_msg = 0.0
         self.solver_status: dict | None = None
+        self.latency_ms = Window(300)
+        self.offset_s = 0.0
         self.sub: Subscriber | None = None
+        curve = keys.for_settings(settings, "web")
+        self.curve = curve.as_client("solver") if curve else None
+        self.capture_curve = curve.as_client("capture") if curve else None
         self._logged: set[str] = set()
         self._thread = threading.Thread(target=self.run, name="web relay", daemon=True)
 
@@ -110,7 +121,7 @@ class Relay:
             log.warning("dropping %s message: %s (logged once)", reason, e)
 
     def _snapshot(self) -> int:
-        snap = bus.request(self.s.snapshot_connect, "snapshot", timeout_ms=500)
+        snap = bus.request(self.s.snapshot_connect, "snapshot", timeout_ms=500, curve=self.curve)
         if not snap or "names" not in snap:
             return -1
         try:
@@ -125,13 +136,22 @@ class Relay:
         f = snap.get("frame")
         return int(f) if isinstance(f, int) else -1
 
+    def _follow_clock(self) -> None:
+        """The capture host's clock offset, renewed every :data:`CLOCK_EVERY_S` (off the relay's thread)."""
+        while not self.stop_event.is_set():
+            off = clock.estimate(self.s.clock_connect, samples=4, timeout_ms=200, curve=self.capture_curve)
+            self.offset_s = off.offset_s if off else 0.0
+            self.stop_event.wait(CLOCK_EVERY_S)
+
     def _operators_listening(self) -> bool:
         return self.operators is not None and bool(self.operators.clients)
 
     def run(self):
-        self.sub = Subscriber(self.s.solver_connect, [T.BLENDSHAPES, T.PREVIEW, T.status("solver"), T.HB], hwm=8)
+        self.sub = Subscriber(self.s.solver_connect, [T.BLENDSHAPES, T.PREVIEW, T.status("solver"), T.HB], hwm=8,
+                              curve=self.curve)
         snap_frame = self._snapshot()
         last_status = 0.0
+        threading.Thread(target=self._follow_clock, name="web clock", daemon=True).start()
         while not self.stop_event.is_set():
             msgs = self.sub.recv_latest(200)
             now = time.monotonic()
@@ -179,6 +199,7 @@ class Relay:
                 continue
             self.last_msg = now
             self.rate.tick(now)
+            self.latency_ms.add((now - (msg["t_capture"] - self.offset_s)) * 1000)
             self.counters.inc("frames")
             self._post(self.hub, msg)
             if op is not None:
@@ -187,4 +208,5 @@ class Relay:
     def status(self) -> dict:
         now = time.monotonic()
         return {"rate": round(self.rate.rate(now), 2), "signal": bool(self.last_msg and now - self.last_msg < SIGNAL_LOST_S),
+                "latency_ms": self.latency_ms.summary(), "clock_offset_s": round(self.offset_s, 6),
                 **self.counters.snapshot(), **({f"bus.{k}": v for k, v in self.sub.counters.snapshot().items()} if self.sub else {})}
