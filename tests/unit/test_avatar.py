@@ -291,9 +291,9 @@ def test_default_head_has_every_arkit_shape_each_moving_and_sided_the_right_way(
 
 
 def test_default_head_winding_is_consistent_for_culling():
-    from ez3d.renderer.desktop.scene import consistent_winding, outward_winding
+    from ez3d.renderer.avatar.model import consistent_winding, cullable, outward_winding
     av = build()
-    assert consistent_winding(av.faces) > 0.99 and outward_winding(av.vertices, av.faces) > 0.9
+    assert consistent_winding(av.faces) > 0.99 and outward_winding(av.vertices, av.faces) > 0.9 and cullable(av)
     shuffled = av.faces.copy()
     flip = np.random.default_rng(0).random(len(shuffled)) < 0.5
     shuffled[flip] = shuffled[flip][:, ::-1]

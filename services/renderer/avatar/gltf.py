@@ -5,7 +5,7 @@ has colours), indices, and one morph target per shape with POSITION and NORMAL d
 accessors where a shape moves under 60 % of the vertices), named in
 ``mesh.extras.targetNames`` (the convention three.js' GLTFLoader reads into
 ``morphTargetDictionary``). ``asset.extras.ez3d`` tells how the mesh should be drawn
-(``double_sided``).
+(``double_sided``: false when the winding is consistent and outward, so back faces can be culled).
 
 Read (:func:`read_gltf`): the first mesh that has morph targets (else the first mesh), all its
 triangle primitives merged into one vertex array; accessors with ``byteStride``, sparse
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import Avatar
+from .model import Avatar, cullable
 
 GLB_MAGIC = 0x46546C67
 CHUNK_JSON = 0x4E4F534A
@@ -97,7 +97,7 @@ def to_glb(avatar: Avatar, double_sided: bool | None = None) -> bytes:
         else:
             targets.append({"POSITION": add(d.astype(np.float32), 34962, FLOAT, "VEC3", True),
                             "NORMAL": add(n.astype(np.float32), 34962, FLOAT, "VEC3")})
-    ds = bool(avatar.meta.get("double_sided", True) if double_sided is None else double_sided)
+    ds = (not cullable(avatar)) if double_sided is None else bool(double_sided)
     prim = {"attributes": attrs, "indices": indices, "mode": 4, "material": 0}
     if targets:
         prim["targets"] = targets

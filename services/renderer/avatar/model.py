@@ -168,3 +168,43 @@ class NormalSolver:
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Area-weighted vertex normals ``(V, 3) float32``."""
     return NormalSolver(faces, len(vertices))(vertices)
+
+
+def consistent_winding(faces: np.ndarray) -> float:
+    """Fraction of the edges shared by two triangles that the two run in opposite directions
+    (1.0: the mesh's winding is consistent, ≈ 0.5: the exporter mixed it up)."""
+    f = np.asarray(faces, np.int64)
+    if not len(f):
+        return 0.0
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    n = int(f.max()) + 1
+    key = np.minimum(a, b) * n + np.maximum(a, b)
+    forward = a < b
+    order = np.argsort(key, kind="stable")
+    k, fw = key[order], forward[order]
+    pair = k[1:] == k[:-1]
+    if not pair.any():
+        return 0.0
+    return float(np.mean(fw[1:][pair] != fw[:-1][pair]))
+
+
+def outward_winding(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Fraction of the face area whose normal points away from the mesh's centre."""
+    if not len(faces):
+        return 0.0
+    v = vertices.astype(np.float64)
+    a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
+    fn = np.cross(b - a, c - a)
+    centre = (v.min(0) + v.max(0)) / 2
+    out = np.einsum("ij,ij->i", fn, (a + b + c) / 3 - centre)
+    area = np.linalg.norm(fn, axis=1)
+    return float(area[out > 0].sum() / max(area.sum(), 1e-20))
+
+
+def cullable(avatar: Avatar) -> bool:
+    """Whether back faces can be culled (hidden faces then cost nothing): the winding is
+    consistent and mostly outward, and the file did not ask for both sides."""
+    if avatar.meta.get("double_sided") is True:
+        return False
+    return consistent_winding(avatar.faces) > 0.97 and outward_winding(avatar.vertices, avatar.faces) > 0.55

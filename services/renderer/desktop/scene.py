@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from ..avatar.blend import ACTIVE_EPS, Blender
-from ..avatar.model import Avatar, WeightMap
+from ..avatar.model import Avatar, WeightMap, cullable
 from ..pose import model_matrix, pivot
 
 MAX_ACTIVE = 64
@@ -119,38 +119,6 @@ def choose_blend(ctx, blend: str = "auto") -> str:
     return "cpu" if is_software(ctx.info.get("GL_RENDERER", "")) else "gpu"
 
 
-def consistent_winding(faces: np.ndarray) -> float:
-    """Fraction of the edges shared by two triangles that the two run in opposite directions
-    (1.0: the mesh's winding is consistent, ≈ 0.5: the exporter mixed it up)."""
-    f = np.asarray(faces, np.int64)
-    if not len(f):
-        return 0.0
-    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
-    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
-    n = int(f.max()) + 1
-    key = np.minimum(a, b) * n + np.maximum(a, b)
-    forward = a < b
-    order = np.argsort(key, kind="stable")
-    k, fw = key[order], forward[order]
-    pair = k[1:] == k[:-1]
-    if not pair.any():
-        return 0.0
-    return float(np.mean(fw[1:][pair] != fw[:-1][pair]))
-
-
-def outward_winding(vertices: np.ndarray, faces: np.ndarray) -> float:
-    """Fraction of the face area whose normal points away from the mesh's centre."""
-    if not len(faces):
-        return 0.0
-    v = vertices.astype(np.float64)
-    a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
-    fn = np.cross(b - a, c - a)
-    centre = (v.min(0) + v.max(0)) / 2
-    out = np.einsum("ij,ij->i", fn, (a + b + c) / 3 - centre)
-    area = np.linalg.norm(fn, axis=1)
-    return float(area[out > 0].sum() / max(area.sum(), 1e-20))
-
-
 class Scene:
     """Owns the GL program and buffers for one avatar. ``draw(weights, R, t)`` renders a frame
     into the currently bound framebuffer.
@@ -203,11 +171,8 @@ class Scene:
         self.prog["fill"].value = (-0.6, 0.1, 0.6)
 
     def _can_cull(self, avatar: Avatar) -> bool:
-        """Cull back faces when the winding is consistent and mostly outward (then hidden faces
-        cost nothing); otherwise draw both sides."""
-        if avatar.meta.get("double_sided") is True:
-            return False
-        return consistent_winding(avatar.faces) > 0.97 and outward_winding(avatar.vertices, avatar.faces) > 0.55
+        """Cull back faces when the winding allows it (:func:`~ez3d.renderer.avatar.model.cullable`)."""
+        return cullable(avatar)
 
     def _delta_texture(self, deltas: np.ndarray):
         S, V = deltas.shape[:2]

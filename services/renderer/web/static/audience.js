@@ -4,12 +4,13 @@
 //
 // Light on a machine without a GPU: when WebGL runs on a software rasteriser (SwiftShader,
 // llvmpipe), the page draws at most SOFT_FPS frames a second at a reduced resolution with a
-// cheaper material; everywhere it draws only when something moved.
+// cheaper material and blends the morph targets in JavaScript (avatar.js: morphOnCpu);
+// everywhere it draws only when something moved.
 import * as THREE from "three";
-import { loadAvatar, applyWeights, applyHead, disposeAvatar } from "/static/avatar.js";
+import { loadAvatar, applyWeights, applyHead, disposeAvatar, morphOnCpu } from "/static/avatar.js";
 import { Stream, wsUrl } from "/static/stream.js";
 
-const SOFT_FPS = 24;                 // frames a second drawn on a software rasteriser
+const SOFT_FPS = 20;                 // frames a second drawn on a software rasteriser
 const SOFT_SCALE = 0.5;              // ... at this fraction of the window's resolution
 const EASE_LIVE_S = 0.035, EASE_LOST_S = 0.4;
 const STILL = 1e-3;                  // weights closer than this to their target count as arrived
@@ -25,10 +26,13 @@ function probeRenderer() {
   } catch { return { name: "unknown", software: false }; }
 }
 
+// ?soft (treat the GPU as software), ?fps=N (cap the draw rate), ?scale=S (resolution factor)
+const params = new URLSearchParams(location.search);
 const probe = probeRenderer();
-const soft = probe.software || new URLSearchParams(location.search).has("soft");
+const soft = probe.software || params.has("soft");
+const scale = Number(params.get("scale")) || (soft ? SOFT_SCALE : 0);
 const renderer = new THREE.WebGLRenderer({ antialias: !soft, powerPreference: "high-performance" });
-const pixelRatio = () => (soft ? SOFT_SCALE : Math.min(window.devicePixelRatio || 1, 2));
+const pixelRatio = () => (scale ? scale : Math.min(window.devicePixelRatio || 1, 2));
 renderer.setPixelRatio(pixelRatio());
 renderer.setSize(window.innerWidth, window.innerHeight);
 document.body.prepend(renderer.domElement);
@@ -46,7 +50,8 @@ const camera = new THREE.PerspectiveCamera(30, window.innerWidth / window.innerH
 
 const state = {
   target: {}, current: {}, head: null, rest: null, live: false, frames: 0, renders: 0, snapshot: false,
-  software: soft, renderer: probe.name, avatar: null, avatarVersion: 0, maxFps: soft ? SOFT_FPS : 0,
+  software: soft, renderer: probe.name, avatar: null, avatarVersion: 0,
+  maxFps: Number(params.get("fps")) || (soft ? SOFT_FPS : 0),
   influences() {                     // {morph name: influence} of the first morphing mesh, for tests
     const m = state.avatar?.meshes[0]?.mesh;
     if (!m) return {};
@@ -67,6 +72,7 @@ function frameCamera(av) {
 let dirty = true;
 async function showAvatar(url) {
   const av = await loadAvatar(url, { cheap: soft });
+  if (soft) morphOnCpu(av);
   if (state.avatar) { scene.remove(state.avatar.root); disposeAvatar(state.avatar); }
   state.avatar = av;
   state.current = {};

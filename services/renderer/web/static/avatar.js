@@ -39,6 +39,53 @@ export async function loadAvatar(url, { cheap = false } = {}) {
   return { root: holder, head: root, rest: root.position.clone(), meshes, size, names: [...names], gltf };
 }
 
+// Morphing on the CPU, for software WebGL (SwiftShader, llvmpipe): the shader would run the
+// morph loop (every target, every vertex) on the CPU anyway, far slower than adding the few
+// active targets' sparse deltas in JavaScript and uploading the result. The geometry loses its
+// morph attributes (so the shader does not morph); influences stay on the mesh as before.
+export function morphOnCpu(avatar) {
+  for (const m of avatar.meshes) {
+    const g = m.mesh.geometry, pa = g.morphAttributes.position || [], na = g.morphAttributes.normal || [];
+    if (!pa.length) continue;
+    const pos = g.attributes.position, nrm = g.attributes.normal;
+    const targets = pa.map((t, i) => {
+      const d = t.array, dn = na[i]?.array, idx = [];
+      for (let v = 0; v < t.count; v++) {
+        const k = 3 * v;
+        if (d[k] || d[k + 1] || d[k + 2] || (dn && (dn[k] || dn[k + 1] || dn[k + 2]))) idx.push(v);
+      }
+      const n = idx.length, dp = new Float32Array(3 * n), dq = new Float32Array(3 * n);
+      idx.forEach((v, j) => { for (let c = 0; c < 3; c++) { dp[3 * j + c] = d[3 * v + c]; dq[3 * j + c] = dn ? dn[3 * v + c] : 0; } });
+      return { idx: Int32Array.from(idx), dp, dq };
+    });
+    m.cpu = { targets, basePos: pos.array.slice(), baseNrm: nrm ? nrm.array.slice() : null, last: null };
+    g.morphAttributes = {};
+    m.mesh.frustumCulled = false;
+    m.mesh.material.needsUpdate = true;
+  }
+}
+
+function cpuBlend(m) {
+  const inf = m.mesh.morphTargetInfluences, c = m.cpu;
+  if (c.last && c.last.every((v, i) => v === inf[i])) return;       // nothing changed
+  c.last = Array.from(inf);
+  const g = m.mesh.geometry, P = g.attributes.position.array, N = g.attributes.normal?.array;
+  P.set(c.basePos);
+  if (N && c.baseNrm) N.set(c.baseNrm);
+  for (let t = 0; t < c.targets.length; t++) {
+    const w = inf[t];
+    if (!w) continue;
+    const { idx, dp, dq } = c.targets[t];
+    for (let j = 0; j < idx.length; j++) {
+      const k = 3 * idx[j], q = 3 * j;
+      P[k] += w * dp[q]; P[k + 1] += w * dp[q + 1]; P[k + 2] += w * dp[q + 2];
+      if (N) { N[k] += w * dq[q]; N[k + 1] += w * dq[q + 1]; N[k + 2] += w * dq[q + 2]; }
+    }
+  }
+  g.attributes.position.needsUpdate = true;
+  if (N) g.attributes.normal.needsUpdate = true;     // the shader normalises
+}
+
 export function applyWeights(avatar, weights) {
   for (const { mesh, bind } of avatar.meshes) {
     const inf = mesh.morphTargetInfluences;
@@ -49,6 +96,7 @@ export function applyWeights(avatar, weights) {
       for (const i of idx) inf[i] = v;
     }
   }
+  for (const m of avatar.meshes) if (m.cpu) cpuBlend(m);
 }
 
 const q = new THREE.Quaternion();
