@@ -70,6 +70,14 @@ function frameCamera(av) {
 }
 
 let dirty = true;
+function sameWeights(a, b) {
+  for (const k in b) if (a[k] !== b[k]) return false;
+  for (const k in a) if (!(k in b)) return false;
+  return true;
+}
+function sameHead(a, b) {
+  return !!a && a.q.every((v, i) => v === b.q[i]) && a.t.every((v, i) => v === b.t[i]);
+}
 async function showAvatar(url) {
   const av = await loadAvatar(url, { cheap: soft });
   if (soft) morphOnCpu(av);
@@ -85,12 +93,16 @@ await showAvatar("/api/avatar.glb");
 const signal = document.getElementById("signal");
 new Stream(wsUrl(), {
   onFrame(m) {
+    if (!sameWeights(state.target, m.weights)) dirty = true;
     state.target = m.weights;
-    if (m.ok) { state.head = m.head; if (!state.rest) state.rest = m.head.t; }
+    if (m.ok) {
+      if (!sameHead(state.head, m.head)) dirty = true;
+      state.head = m.head;
+      if (!state.rest) state.rest = m.head.t;
+    }
     state.frames += 1;
     state.snapshot = !!m.snapshot;
     state.seq = m.seq;
-    dirty = true;
   },
   onMessage(m) {
     if (m.type === "avatar" && m.version !== state.avatarVersion) {
