@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,7 +38,7 @@ log = logging.getLogger("ez3d.avatar")
 MAX_OBJ_BYTES = 256 * 1024 * 1024
 MAX_VERTICES = 2_000_000
 MAX_COORD = 1e6
-CACHE_VERSION = 2
+CACHE_VERSION = 4
 
 # material name keyword → colour (RGB 0..1); the first keyword found in the name wins
 PALETTE = (
@@ -48,6 +49,7 @@ PALETTE = (
     ("face", (0.88, 0.70, 0.60)), ("skin", (0.88, 0.70, 0.60)), ("head", (0.88, 0.70, 0.60)),
     ("body", (0.88, 0.70, 0.60)),
 )
+IRIS_DEG = 30.0             # the iris' angular radius on an eyeball, when the rig does not tell
 HIDDEN = ("occlusion", "eyeblend", "lacrimal", "tearline", "shadow")
 DEFAULT_COLOR = (0.80, 0.78, 0.76)
 
@@ -199,7 +201,38 @@ def _colours(mesh: ObjMesh) -> tuple[np.ndarray | None, np.ndarray]:
             keep &= ~sel
         else:
             col[mesh.faces[sel].reshape(-1)] = c
+    _paint_corneas(mesh, col)
     return col, mesh.faces[keep]
+
+
+def _paint_corneas(mesh: ObjMesh, col: np.ndarray) -> None:
+    """Rigs often model the eyeball (sclera) as a closed sphere over a separate iris that shows
+    through a see-through cornea. Drawn opaque, the eye would be all white: paint the eyeball's
+    front with the iris' colour (and a pupil) where it covers the iris."""
+    verts_of = {i: np.unique(mesh.faces[mesh.face_material == i]) for i in range(len(mesh.materials))}
+    low = [m.lower() for m in mesh.materials]
+    scleras = [i for i, m in enumerate(low) if "sclera" in m or "eyeball" in m]
+    for i, m in enumerate(low):
+        if "iris" not in m or not len(verts_of[i]) or not scleras:
+            continue
+        vi = mesh.vertices[verts_of[i]]
+        ci = vi.mean(0)
+        s = min(scleras, key=lambda k: np.linalg.norm(mesh.vertices[verts_of[k]].mean(0) - ci) if len(verts_of[k]) else 1e9)
+        vs = mesh.vertices[verts_of[s]]
+        cs = vs.mean(0)
+        R = float(np.median(np.linalg.norm(vs - cs, axis=1)))
+        g = ci - cs
+        if np.linalg.norm(g) > 0.1 * R:                        # an iris disc in front of the centre
+            g /= np.linalg.norm(g)
+            d = vi - cs
+            r_iris = float(np.max(np.linalg.norm(d - np.outer(d @ g, g), axis=1)))
+            theta = math.asin(min(1.0, r_iris / max(R, 1e-9)))
+        else:                                                  # a textured inner ball: looks forward,
+            g = np.array([0.0, 0.0, 1.0])                      # iris of anatomical size
+            theta = math.radians(IRIS_DEG)
+        ang = ((vs - cs) @ g) / np.maximum(np.linalg.norm(vs - cs, axis=1), 1e-12)
+        col[verts_of[s][ang > math.cos(theta)]] = dict(PALETTE)["iris"]
+        col[verts_of[s][ang > math.cos(0.42 * theta)]] = dict(PALETTE)["pupil"]
 
 
 def find_neutral(folder: Path, neutral: str | None = None) -> Path:

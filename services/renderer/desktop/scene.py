@@ -69,6 +69,8 @@ FRAG = """
 #version 330
 in vec3 v_normal; in vec3 v_color; in vec3 v_view; out vec4 f_color;
 uniform vec3 key; uniform vec3 fill;
+// key + fill + sky light, a soft highlight and a cool rim; powers as products (a software
+// rasteriser runs this for every pixel)
 void main() {
     vec3 n = normalize(v_normal);
     if (!gl_FrontFacing) n = -n;
@@ -76,14 +78,13 @@ void main() {
     vec3 l = normalize(key);
     float d = max(dot(n, l), 0.0);
     float f = max(dot(n, normalize(fill)), 0.0);
-    float hemi = 0.5 + 0.5 * n.y;
-    float spec = pow(max(dot(n, normalize(l + v)), 0.0), 32.0) * 0.18;
-    float rim = pow(1.0 - max(dot(n, v), 0.0), 3.0) * 0.25;
-    vec3 c = v_color * (0.22 + 0.18 * hemi + 0.75 * d + 0.25 * f) + spec + rim * vec3(0.6, 0.7, 0.9);
-    f_color = vec4(pow(c, vec3(1.0 / 1.15)), 1.0);
+    float h = max(dot(n, normalize(l + v)), 0.0);
+    h *= h; h *= h; h *= h; h *= h; h *= h;                    // h^32
+    float r = 1.0 - max(dot(n, v), 0.0);
+    vec3 c = v_color * (0.26 + 0.2 * n.y + 0.8 * d + 0.28 * f) + 0.16 * h + (0.22 * r * r * r) * vec3(0.6, 0.7, 0.9);
+    f_color = vec4(c, 1.0);
 }
 """
-
 
 def perspective(fovy_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
     f = 1.0 / math.tan(math.radians(fovy_deg) / 2)
@@ -141,7 +142,8 @@ class Scene:
         self.weights = WeightMap(avatar)
         self._w = np.zeros(len(avatar.shape_names), np.float32)
         V = avatar.n_vertices
-        self.faces = avatar.faces.astype(np.int32)
+        small = V < 65536                     # 16-bit indices: less for the rasteriser to read
+        self.faces = avatar.faces.astype(np.uint16 if small else np.uint32)
         col = avatar.colors if avatar.colors is not None else np.full((V, 3), 0.8, np.float32)
         self.vbo_col = ctx.buffer(col.astype(np.float32).tobytes())
         self.ibo = ctx.buffer(self.faces.tobytes())
@@ -163,7 +165,8 @@ class Scene:
             self.prog["n_vertices"].value = V
             self.prog["n_active"].value = 0
         self.vao = ctx.vertex_array(self.prog, [(self.vbo_pos, "3f", "in_pos"), (self.vbo_nrm, "3f", "in_normal"),
-                                                (self.vbo_col, "3f", "in_color")], self.ibo)
+                                                (self.vbo_col, "3f", "in_color")], self.ibo,
+                                      index_element_size=2 if small else 4)
         self.cull = self._can_cull(avatar)
         self._frame_camera()
         self.ctx.enable(moderngl.DEPTH_TEST)
