@@ -116,8 +116,11 @@ def main(settings: WebSettings, avatar: str | None = None, neutral: str | None =
         return 2
     log.info("web: http://%s:%d/ (audience), /operator, /ws; following %s", settings.bind, settings.web_port,
              settings.solver_connect)
+    # per-message deflate off: it would compress every frame once per client (its dictionary is
+    # per connection), the opposite of encoding a frame once for everyone
     config = uvicorn.Config(app, host=settings.bind, port=settings.web_port, log_level="warning",
-                            ws_max_size=1 << 16, ws_ping_interval=10, ws_ping_timeout=10)
+                            ws_max_size=1 << 16, ws_ping_interval=10, ws_ping_timeout=10,
+                            ws_per_message_deflate=False)
     uvicorn.Server(config).run(sockets=[listening_socket(settings.bind, settings.web_port)])
     return 0
 

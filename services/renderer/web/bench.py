@@ -10,7 +10,8 @@ read for ``--seconds``. Delivery latency is the receive time minus the frame's `
 processes share the machine with the servers, as an audience on the same host would.
 
 Prints one JSON line: ``{"servers", "clients", "rate_hz", "connected", "delivered_per_socket_hz",
-"delivery_ratio", "latency_ms": {"p50", "p99", "max"}, "server_cpu": [...]}``.
+"delivery_ratio", "latency_ms": {"p50", "p99", "max"}, "server_cpu": [cores used by each server], "client_cpu_s",
+"load_avg"}`` (the machine's 1-minute load average when it ended: other work skews the figures).
 """
 from __future__ import annotations
 
@@ -128,6 +129,7 @@ def _client_proc(url: str, n: int, seconds: float, start_at: float, q) -> None:
         lat: list[float] = []
         counts = {"connected": 0, "messages": 0, "errors": 0, "last_error": None}
         await asyncio.gather(*(one(i, lat, counts) for i in range(n)))
+        counts["cpu_s"] = time.process_time()
         q.put({"lat": lat, **counts})
 
     asyncio.run(main())
@@ -226,7 +228,8 @@ def run(servers: int = 1, clients: int = 200, rate: float = 60.0, seconds: float
            "latency_ms": {"p50": round(float(np.percentile(lat, 50)), 2) if lat.size else None,
                           "p99": round(float(np.percentile(lat, 99)), 2) if lat.size else None,
                           "max": round(float(lat.max()), 2) if lat.size else None},
-           "server_cpu": cpu, "proxy": "nginx" if servers > 1 else None}
+           "server_cpu": cpu, "client_cpu_s": round(sum(r["cpu_s"] for r in results), 1),
+           "proxy": "nginx" if servers > 1 else None, "load_avg": os.getloadavg()[0]}
     errs = [r["last_error"] for r in results if r.get("last_error")]
     if errs:
         out["last_error"] = errs[0]
