@@ -11,7 +11,9 @@ Two blend paths, the same picture:
 
 On a software rasteriser (Mesa llvmpipe, softpipe, SwiftShader) the CPU path is faster: the
 rasteriser's threads would otherwise run the shape loop for every vertex; ``auto`` picks it
-there by the GL renderer string and the shader path elsewhere.
+there by the GL renderer string and the shader path elsewhere. There too the lighting is
+computed per vertex rather than per pixel (:func:`shaders`), a quarter less work for the same
+picture on a dense head.
 
 Faces are culled when the mesh's winding is consistently outward (most faces' normals point
 away from the mesh's centre); otherwise every face is drawn and lit from both sides.
@@ -30,61 +32,63 @@ MAX_ACTIVE = 64
 TEX_WIDTH = 4096
 SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swiftshader", "software", "swrast", "lavapipe")
 
-_COMMON_OUT = """
-out vec3 v_normal; out vec3 v_color; out vec3 v_view;
-void finish(vec3 p, vec3 n) {
-    vec4 world = model * vec4(p, 1.0);
-    gl_Position = viewproj * world;
-    v_normal = mat3(model) * n; v_color = in_color; v_view = eye - world.xyz;
-}
-"""
-VERT_CPU = """
-#version 330
-uniform mat4 viewproj; uniform mat4 model; uniform vec3 eye;
-in vec3 in_pos; in vec3 in_normal; in vec3 in_color;
-""" + _COMMON_OUT + """
-void main() { finish(in_pos, in_normal); }
-"""
-VERT_GPU = f"""
-#version 330
-#define MAX_ACTIVE {MAX_ACTIVE}
-uniform mat4 viewproj; uniform mat4 model; uniform vec3 eye;
-uniform sampler2D pos_deltas; uniform sampler2D nrm_deltas;
-uniform int n_vertices; uniform int n_active;
-uniform int ids[MAX_ACTIVE]; uniform float ws[MAX_ACTIVE];
-in vec3 in_pos; in vec3 in_normal; in vec3 in_color;
-""" + _COMMON_OUT + f"""
-void main() {{
-    vec3 p = in_pos; vec3 n = in_normal;
-    for (int k = 0; k < n_active; ++k) {{
-        int i = ids[k] * n_vertices + gl_VertexID;
-        ivec2 at = ivec2(i % {TEX_WIDTH}, i / {TEX_WIDTH});
-        p += ws[k] * texelFetch(pos_deltas, at, 0).xyz;
-        n += ws[k] * texelFetch(nrm_deltas, at, 0).xyz;
-    }}
-    finish(p, n);
-}}
-"""
-FRAG = """
-#version 330
-in vec3 v_normal; in vec3 v_color; in vec3 v_view; out vec4 f_color;
-uniform vec3 key; uniform vec3 fill;
+LIGHT = """
 // key + fill + sky light, a soft highlight and a cool rim; powers as products (a software
-// rasteriser runs this for every pixel)
-void main() {
-    vec3 n = normalize(v_normal);
-    if (!gl_FrontFacing) n = -n;
-    vec3 v = normalize(v_view);
+// rasteriser runs this on the CPU)
+uniform vec3 key; uniform vec3 fill;
+vec3 shade(vec3 n, vec3 v, vec3 color) {
     vec3 l = normalize(key);
     float d = max(dot(n, l), 0.0);
     float f = max(dot(n, normalize(fill)), 0.0);
     float h = max(dot(n, normalize(l + v)), 0.0);
     h *= h; h *= h; h *= h; h *= h; h *= h;                    // h^32
     float r = 1.0 - max(dot(n, v), 0.0);
-    vec3 c = v_color * (0.26 + 0.2 * n.y + 0.8 * d + 0.28 * f) + 0.16 * h + (0.22 * r * r * r) * vec3(0.6, 0.7, 0.9);
-    f_color = vec4(c, 1.0);
+    return color * (0.26 + 0.2 * n.y + 0.8 * d + 0.28 * f) + 0.16 * h + (0.22 * r * r * r) * vec3(0.6, 0.7, 0.9);
 }
 """
+MORPH = f"""
+#define MAX_ACTIVE {MAX_ACTIVE}
+uniform sampler2D pos_deltas; uniform sampler2D nrm_deltas;
+uniform int n_vertices; uniform int n_active;
+uniform int ids[MAX_ACTIVE]; uniform float ws[MAX_ACTIVE];
+void morph(inout vec3 p, inout vec3 n) {{
+    for (int k = 0; k < n_active; ++k) {{
+        int i = ids[k] * n_vertices + gl_VertexID;
+        ivec2 at = ivec2(i % {TEX_WIDTH}, i / {TEX_WIDTH});
+        p += ws[k] * texelFetch(pos_deltas, at, 0).xyz;
+        n += ws[k] * texelFetch(nrm_deltas, at, 0).xyz;
+    }}
+}}
+"""
+
+
+def shaders(blend: str, shading: str) -> tuple[str, str]:
+    """Vertex and fragment shader sources: morphing in the shader (``blend="gpu"``) or not, and
+    lighting per pixel or per vertex (``shading="vertex"``: a software rasteriser's fragments
+    cost CPU; on a mesh as dense as a production head the picture is the same)."""
+    vs = ["#version 330", "uniform mat4 viewproj; uniform mat4 model; uniform vec3 eye;",
+          "in vec3 in_pos; in vec3 in_normal; in vec3 in_color;"]
+    if blend == "gpu":
+        vs.append(MORPH)
+    if shading == "vertex":
+        vs += [LIGHT, "out vec3 v_shaded;"]
+    else:
+        vs.append("out vec3 v_normal; out vec3 v_color; out vec3 v_view;")
+    vs.append("void main() {\n    vec3 p = in_pos; vec3 n = in_normal;")
+    if blend == "gpu":
+        vs.append("    morph(p, n);")
+    vs.append("    vec4 world = model * vec4(p, 1.0);\n    gl_Position = viewproj * world;")
+    if shading == "vertex":
+        vs.append("    vec3 nn = normalize(mat3(model) * n); vec3 v = normalize(eye - world.xyz);\n"
+                  "    if (dot(nn, v) < 0.0) nn = -nn;\n    v_shaded = shade(nn, v, in_color);\n}")
+        fs = "#version 330\nin vec3 v_shaded; out vec4 f_color;\nvoid main() { f_color = vec4(v_shaded, 1.0); }\n"
+    else:
+        vs.append("    v_normal = mat3(model) * n; v_color = in_color; v_view = eye - world.xyz;\n}")
+        fs = ("#version 330\nin vec3 v_normal; in vec3 v_color; in vec3 v_view; out vec4 f_color;\n" + LIGHT +
+              "void main() {\n    vec3 n = normalize(v_normal);\n    if (!gl_FrontFacing) n = -n;\n"
+              "    f_color = vec4(shade(n, normalize(v_view), v_color), 1.0);\n}\n")
+    return "\n".join(vs) + "\n", fs
+
 
 def perspective(fovy_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
     f = 1.0 / math.tan(math.radians(fovy_deg) / 2)
@@ -133,11 +137,13 @@ class Scene:
     """
 
     def __init__(self, ctx, avatar: Avatar, size: tuple[int, int], blend: str = "auto",
-                 background=(0.09, 0.10, 0.13)):
+                 background=(0.09, 0.10, 0.13), shading: str = "auto"):
         import moderngl
 
         self.ctx, self.avatar, self.size = ctx, avatar, tuple(size)
         self.mode = choose_blend(ctx, blend)
+        software = is_software(ctx.info.get("GL_RENDERER", ""))
+        self.shading = shading if shading in ("pixel", "vertex") else ("vertex" if software else "pixel")
         self.background = background
         self.weights = WeightMap(avatar)
         self._w = np.zeros(len(avatar.shape_names), np.float32)
@@ -149,11 +155,13 @@ class Scene:
         self.ibo = ctx.buffer(self.faces.tobytes())
         if self.mode == "cpu":
             self.blender = Blender(avatar)
-            self.prog = ctx.program(vertex_shader=VERT_CPU, fragment_shader=FRAG)
+            vs, fs = shaders("cpu", self.shading)
+            self.prog = ctx.program(vertex_shader=vs, fragment_shader=fs)
             self.vbo_pos = ctx.buffer(reserve=V * 12, dynamic=True)
             self.vbo_nrm = ctx.buffer(reserve=V * 12, dynamic=True)
         else:
-            self.prog = ctx.program(vertex_shader=VERT_GPU, fragment_shader=FRAG)
+            vs, fs = shaders("gpu", self.shading)
+            self.prog = ctx.program(vertex_shader=vs, fragment_shader=fs)
             self.vbo_pos = ctx.buffer(avatar.vertices.astype(np.float32).tobytes())
             self.vbo_nrm = ctx.buffer(avatar.normals.astype(np.float32).tobytes())
             self.tex_pos = self._delta_texture(avatar.deltas)
