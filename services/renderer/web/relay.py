@@ -122,10 +122,10 @@ class Relay:
 
     def _snapshot(self) -> int:
         snap = bus.request(self.s.snapshot_connect, "snapshot", timeout_ms=500, curve=self.curve)
-        if not snap or "names" not in snap:
-            return -1
+        if not snap or "names" not in snap or not isinstance(snap.get("t_capture"), (int, float)):
+            return -1                        # no solver, or one that has solved nothing yet: no state to give
         try:
-            msg = frame_message({"head": snap.get("head"), "t_capture": snap.get("t_capture") or 0.0,
+            msg = frame_message({"head": snap.get("head"), "t_capture": snap["t_capture"],
                                  "frame": snap.get("frame"), "ok": snap.get("ok")}, snap["names"], snap["weights"], -1)
         except Exception as e:
             self._bad("snapshot", e)
