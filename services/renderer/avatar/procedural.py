@@ -97,7 +97,7 @@ def _dirs(T, P):
     return np.stack([np.sin(T) * np.sin(P), np.cos(T), np.sin(T) * np.cos(P)], -1)
 
 
-def _head(nt=96, nphi=120):
+def _head(nt=76, nphi=96):
     th = np.linspace(0.0, math.pi, nt)
     ph = np.linspace(-math.pi, math.pi, nphi, endpoint=False)
     T, P = np.meshgrid(th, ph, indexing="ij")

@@ -31,7 +31,7 @@ const params = new URLSearchParams(location.search);
 const probe = probeRenderer();
 const soft = probe.software || params.has("soft");
 const scale = Number(params.get("scale")) || (soft ? SOFT_SCALE : 0);
-const renderer = new THREE.WebGLRenderer({ antialias: !soft, powerPreference: "high-performance" });
+const renderer = new THREE.WebGLRenderer({ antialias: !soft, alpha: false, stencil: false, powerPreference: "high-performance" });
 const pixelRatio = () => (scale ? scale : Math.min(window.devicePixelRatio || 1, 2));
 renderer.setPixelRatio(pixelRatio());
 renderer.setSize(window.innerWidth, window.innerHeight);
