@@ -1,8 +1,22 @@
 """The desktop renderer's scene: one program, the avatar's buffers, a blend path and a camera.
 
-Blending on the CPU: numpy blends only the shapes in use, recomputes normals, and uploads
-positions and normals once per frame (on a software rasteriser such as llvmpipe this beats
-blending in the vertex shader).
+Two blend paths, the same picture:
+
+- ``gpu``: the shape deltas (positions and normals) are uploaded once into two float textures
+  (texel ``s·V + v`` holds shape s, vertex v); per frame only the active shapes' indices and
+  weights go up as uniforms, and the vertex shader sums them (at most :data:`MAX_ACTIVE`
+  shapes at once: the strongest).
+- ``cpu``: :class:`~ez3d.renderer.avatar.blend.Blender` blends positions and normals in numpy
+  and the two buffers are rewritten once per frame.
+
+On a software rasteriser (Mesa llvmpipe, softpipe, SwiftShader) the CPU path is faster: the
+rasteriser's threads would otherwise run the shape loop for every vertex; ``auto`` picks it
+there by the GL renderer string and the shader path elsewhere. There too the lighting is
+computed per vertex rather than per pixel (:func:`shaders`), a quarter less work for the same
+picture on a dense head.
+
+Faces are culled when the mesh's winding is consistently outward (most faces' normals point
+away from the mesh's centre); otherwise every face is drawn and lit from both sides.
 """
 from __future__ import annotations
 
@@ -10,31 +24,70 @@ import math
 
 import numpy as np
 
-from ..avatar.blend import Blender
-from ..avatar.model import Avatar, vertex_normals
+from ..avatar.blend import ACTIVE_EPS, Blender
+from ..avatar.model import Avatar, WeightMap, cullable
+from ..pose import model_matrix, pivot
 
-VERT_CPU = """
-#version 330
-uniform mat4 mvp; uniform mat4 model;
-in vec3 in_pos; in vec3 in_normal; in vec3 in_color;
-out vec3 v_normal; out vec3 v_color;
-void main() {
-    gl_Position = mvp * vec4(in_pos, 1.0);
-    v_normal = mat3(model) * in_normal; v_color = in_color;
+MAX_ACTIVE = 64
+TEX_WIDTH = 4096
+SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swiftshader", "software", "swrast", "lavapipe")
+
+LIGHT = """
+// key + fill + sky light, a soft highlight and a cool rim; powers as products (a software
+// rasteriser runs this on the CPU)
+uniform vec3 key; uniform vec3 fill;
+vec3 shade(vec3 n, vec3 v, vec3 color) {
+    vec3 l = normalize(key);
+    float d = max(dot(n, l), 0.0);
+    float f = max(dot(n, normalize(fill)), 0.0);
+    float h = max(dot(n, normalize(l + v)), 0.0);
+    h *= h; h *= h; h *= h; h *= h; h *= h;                    // h^32
+    float r = 1.0 - max(dot(n, v), 0.0);
+    return color * (0.26 + 0.2 * n.y + 0.8 * d + 0.28 * f) + 0.16 * h + (0.22 * r * r * r) * vec3(0.6, 0.7, 0.9);
 }
 """
-FRAG = """
-#version 330
-in vec3 v_normal; in vec3 v_color; out vec4 f_color;
-uniform vec3 light;
-void main() {
-    vec3 n = normalize(v_normal);
-    float d = max(dot(n, normalize(light)), 0.0);
-    float rim = pow(1.0 - max(n.z, 0.0), 2.0) * 0.15;
-    vec3 c = v_color * (0.35 + 0.75 * d) + rim;
-    f_color = vec4(pow(c, vec3(1.0 / 1.1)), 1.0);
-}
+MORPH = f"""
+#define MAX_ACTIVE {MAX_ACTIVE}
+uniform sampler2D pos_deltas; uniform sampler2D nrm_deltas;
+uniform int n_vertices; uniform int n_active;
+uniform int ids[MAX_ACTIVE]; uniform float ws[MAX_ACTIVE];
+void morph(inout vec3 p, inout vec3 n) {{
+    for (int k = 0; k < n_active; ++k) {{
+        int i = ids[k] * n_vertices + gl_VertexID;
+        ivec2 at = ivec2(i % {TEX_WIDTH}, i / {TEX_WIDTH});
+        p += ws[k] * texelFetch(pos_deltas, at, 0).xyz;
+        n += ws[k] * texelFetch(nrm_deltas, at, 0).xyz;
+    }}
+}}
 """
+
+
+def shaders(blend: str, shading: str) -> tuple[str, str]:
+    """Vertex and fragment shader sources: morphing in the shader (``blend="gpu"``) or not, and
+    lighting per pixel or per vertex (``shading="vertex"``: a software rasteriser's fragments
+    cost CPU; on a mesh as dense as a production head the picture is the same)."""
+    vs = ["#version 330", "uniform mat4 viewproj; uniform mat4 model; uniform vec3 eye;",
+          "in vec3 in_pos; in vec3 in_normal; in vec3 in_color;"]
+    if blend == "gpu":
+        vs.append(MORPH)
+    if shading == "vertex":
+        vs += [LIGHT, "out vec3 v_shaded;"]
+    else:
+        vs.append("out vec3 v_normal; out vec3 v_color; out vec3 v_view;")
+    vs.append("void main() {\n    vec3 p = in_pos; vec3 n = in_normal;")
+    if blend == "gpu":
+        vs.append("    morph(p, n);")
+    vs.append("    vec4 world = model * vec4(p, 1.0);\n    gl_Position = viewproj * world;")
+    if shading == "vertex":
+        vs.append("    vec3 nn = normalize(mat3(model) * n); vec3 v = normalize(eye - world.xyz);\n"
+                  "    if (dot(nn, v) < 0.0) nn = -nn;\n    v_shaded = shade(nn, v, in_color);\n}")
+        fs = "#version 330\nin vec3 v_shaded; out vec4 f_color;\nvoid main() { f_color = vec4(v_shaded, 1.0); }\n"
+    else:
+        vs.append("    v_normal = mat3(model) * n; v_color = in_color; v_view = eye - world.xyz;\n}")
+        fs = ("#version 330\nin vec3 v_normal; in vec3 v_color; in vec3 v_view; out vec4 f_color;\n" + LIGHT +
+              "void main() {\n    vec3 n = normalize(v_normal);\n    if (!gl_FrontFacing) n = -n;\n"
+              "    f_color = vec4(shade(n, normalize(v_view), v_color), 1.0);\n}\n")
+    return "\n".join(vs) + "\n", fs
 
 
 def perspective(fovy_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
@@ -56,55 +109,143 @@ def look_at(eye, target, up=(0, 1, 0)) -> np.ndarray:
     return m
 
 
+def is_software(renderer: str) -> bool:
+    """Whether a GL renderer string names a software rasteriser."""
+    r = renderer.lower()
+    return any(k in r for k in SOFTWARE_RENDERERS)
+
+
+def choose_blend(ctx, blend: str = "auto") -> str:
+    """``cpu`` or ``gpu``: ``auto`` takes the CPU path on a software rasteriser."""
+    if blend in ("cpu", "gpu"):
+        return blend
+    if blend != "auto":
+        raise ValueError(f"blend must be auto, cpu or gpu, not {blend!r}")
+    return "cpu" if is_software(ctx.info.get("GL_RENDERER", "")) else "gpu"
+
+
 class Scene:
     """Owns the GL program and buffers for one avatar. ``draw(weights, R, t)`` renders a frame
-    into the currently bound framebuffer."""
+    into the currently bound framebuffer.
 
-    def __init__(self, ctx, avatar: Avatar, size: tuple[int, int], blend: str = "cpu"):
+    Parameters
+    ----------
+    ctx : moderngl.Context
+    avatar : the avatar to show
+    size : (width, height) of the framebuffer
+    blend : ``auto`` | ``cpu`` | ``gpu``
+    """
+
+    def __init__(self, ctx, avatar: Avatar, size: tuple[int, int], blend: str = "auto",
+                 background=(0.09, 0.10, 0.13), shading: str = "auto"):
         import moderngl
 
-        self.ctx, self.avatar, self.size, self.mode = ctx, avatar, size, blend
-        self.binding = avatar.binding()
-        self.blender = Blender(avatar)
-        self.prog = ctx.program(vertex_shader=VERT_CPU, fragment_shader=FRAG)
+        self.ctx, self.avatar, self.size = ctx, avatar, tuple(size)
+        self.mode = choose_blend(ctx, blend)
+        software = is_software(ctx.info.get("GL_RENDERER", ""))
+        self.shading = shading if shading in ("pixel", "vertex") else ("vertex" if software else "pixel")
+        self.background = background
+        self.weights = WeightMap(avatar)
+        self._w = np.zeros(len(avatar.shape_names), np.float32)
         V = avatar.n_vertices
-        self.faces = avatar.faces.astype(np.int32)
-        self.vbo_pos = ctx.buffer(reserve=V * 12, dynamic=True)
-        self.vbo_nrm = ctx.buffer(reserve=V * 12, dynamic=True)
+        small = V < 65536                     # 16-bit indices: less for the rasteriser to read
+        self.faces = avatar.faces.astype(np.uint16 if small else np.uint32)
         col = avatar.colors if avatar.colors is not None else np.full((V, 3), 0.8, np.float32)
         self.vbo_col = ctx.buffer(col.astype(np.float32).tobytes())
         self.ibo = ctx.buffer(self.faces.tobytes())
+        if self.mode == "cpu":
+            self.blender = Blender(avatar)
+            vs, fs = shaders("cpu", self.shading)
+            self.prog = ctx.program(vertex_shader=vs, fragment_shader=fs)
+            self.vbo_pos = ctx.buffer(reserve=V * 12, dynamic=True)
+            self.vbo_nrm = ctx.buffer(reserve=V * 12, dynamic=True)
+        else:
+            vs, fs = shaders("gpu", self.shading)
+            self.prog = ctx.program(vertex_shader=vs, fragment_shader=fs)
+            self.vbo_pos = ctx.buffer(avatar.vertices.astype(np.float32).tobytes())
+            self.vbo_nrm = ctx.buffer(avatar.normals.astype(np.float32).tobytes())
+            self.tex_pos = self._delta_texture(avatar.deltas)
+            self.tex_nrm = self._delta_texture(avatar.normal_deltas)
+            self.tex_pos.use(0)
+            self.tex_nrm.use(1)
+            self.prog["pos_deltas"].value = 0
+            self.prog["nrm_deltas"].value = 1
+            self.prog["n_vertices"].value = V
+            self.prog["n_active"].value = 0
         self.vao = ctx.vertex_array(self.prog, [(self.vbo_pos, "3f", "in_pos"), (self.vbo_nrm, "3f", "in_normal"),
-                                                (self.vbo_col, "3f", "in_color")], self.ibo)
-        self._pos = np.empty((V, 3), np.float32)
-        # frame the head: centre and distance from its bounding box
-        lo, hi = avatar.vertices.min(0), avatar.vertices.max(0)
+                                                (self.vbo_col, "3f", "in_color")], self.ibo,
+                                      index_element_size=2 if small else 4)
+        self.cull = self._can_cull(avatar)
+        self._frame_camera()
+        self.ctx.enable(moderngl.DEPTH_TEST)
+        self.prog["key"].value = (0.35, 0.55, 1.0)
+        self.prog["fill"].value = (-0.6, 0.1, 0.6)
+
+    def _can_cull(self, avatar: Avatar) -> bool:
+        """Cull back faces when the winding allows it (:func:`~ez3d.renderer.avatar.model.cullable`)."""
+        return cullable(avatar)
+
+    def _delta_texture(self, deltas: np.ndarray):
+        S, V = deltas.shape[:2]
+        n = max(1, S * V)
+        rows = -(-n // TEX_WIDTH)
+        if rows > self.ctx.info.get("GL_MAX_TEXTURE_SIZE", 16384):
+            raise RuntimeError(f"{S} shapes × {V} vertices do not fit a texture here: use --blend cpu")
+        data = np.zeros((rows * TEX_WIDTH, 3), np.float32)
+        data[:S * V] = deltas.reshape(-1, 3)
+        tex = self.ctx.texture((TEX_WIDTH, rows), 3, data.tobytes(), dtype="f4")
+        import moderngl
+        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        return tex
+
+    def _frame_camera(self) -> None:
+        lo, hi = self.avatar.vertices.min(0), self.avatar.vertices.max(0)
         self.centre = (lo + hi) / 2
-        radius = float(np.linalg.norm(hi - lo)) / 2
-        aspect = size[0] / size[1]
-        self.proj = perspective(30.0, aspect, radius * 0.5, radius * 8)
-        self.view = look_at(self.centre + np.array([0, 0, radius * 3.2]), self.centre)
-        ctx.enable(moderngl.DEPTH_TEST)
-        self.prog["light"].value = (0.3, 0.5, 1.0)
+        self.pivot = pivot(self.avatar.vertices)
+        radius = max(float(np.linalg.norm(hi - lo)) / 2, 1e-3)
+        aspect = self.size[0] / self.size[1]
+        fov = 30.0
+        # distance so the bounding sphere fits the shorter side
+        fit = radius / math.sin(math.radians(fov / 2)) * (1.0 if aspect >= 1 else 1.0 / aspect)
+        self.eye = self.centre + np.array([0.0, 0.0, fit * 0.92], np.float32)
+        self.proj = perspective(fov, aspect, fit * 0.2, fit * 4)
+        self.view = look_at(self.eye, self.centre)
+        self.prog["viewproj"].write((self.proj @ self.view).T.astype(np.float32).tobytes())
+        self.prog["eye"].value = tuple(float(v) for v in self.eye)
 
-    def update_mesh(self, w: np.ndarray) -> None:
-        """Blend on the CPU and upload positions and normals."""
-        pos = self.blender(w, self._pos)
-        self.vbo_pos.write(pos.tobytes())
-        self.vbo_nrm.write(vertex_normals(pos, self.faces).tobytes())
+    def resize(self, size: tuple[int, int]) -> None:
+        self.size = tuple(size)
+        self._frame_camera()
 
-    def draw(self, weights: dict[str, float], R: np.ndarray | None = None, t: np.ndarray | None = None,
-             background=(0.09, 0.10, 0.13)) -> None:
-        from ..avatar.model import weight_vector
+    def set_weights(self, weights: dict[str, float] | np.ndarray) -> None:
+        """Per-frame weights: ARKit- or rig-named ``{name: value}``, or the rig's ``(S,)`` vector."""
+        w = weights if isinstance(weights, np.ndarray) else self.weights(weights, self._w)
+        if self.mode == "cpu":
+            pos, nrm = self.blender(w, normalize=False)      # the shaders normalise
+            self.vbo_pos.write(pos)
+            self.vbo_nrm.write(nrm)
+            return
+        active = np.flatnonzero(np.abs(w) > ACTIVE_EPS)
+        if active.size > MAX_ACTIVE:
+            active = active[np.argsort(-np.abs(w[active]))[:MAX_ACTIVE]]
+        n = int(active.size)
+        self.prog["n_active"].value = n
+        if n:
+            ids = np.zeros(MAX_ACTIVE, np.int32)
+            ws = np.zeros(MAX_ACTIVE, np.float32)
+            ids[:n], ws[:n] = active, w[active]
+            self.prog["ids"].write(ids.tobytes())
+            self.prog["ws"].write(ws.tobytes())
 
-        self.update_mesh(weight_vector(self.avatar, weights, self.binding))
-        model = np.eye(4, dtype=np.float32)
-        if R is not None:
-            # rotate about the head's centre, then translate
-            model[:3, :3] = R
-            model[:3, 3] = self.centre - R @ self.centre + (np.zeros(3) if t is None else t)
-        mvp = self.proj @ self.view @ model
-        self.prog["mvp"].write(mvp.T.astype(np.float32).tobytes())
+    def draw(self, weights, R: np.ndarray | None = None, t: np.ndarray | None = None) -> None:
+        import moderngl
+
+        self.set_weights(weights)
+        model = model_matrix(np.eye(3) if R is None else R, np.zeros(3) if t is None else t, self.pivot)
         self.prog["model"].write(model.T.astype(np.float32).tobytes())
-        self.ctx.clear(*background, 1.0)
+        self.ctx.clear(*self.background, 1.0)
+        if self.cull:
+            self.ctx.enable(moderngl.CULL_FACE)
+        else:
+            self.ctx.disable(moderngl.CULL_FACE)
         self.vao.render()
