@@ -2,6 +2,7 @@
 #   export EZ3D_TOKEN=$(python3 -c 'import secrets; print(secrets.token_urlsafe(24))')
 #   docker compose up --build                      # the whole show on the synthetic performer
 #   docker compose up --build --scale web=3        # three web processes behind the proxy
+#   docker compose --profile vmc up                # also send VMC to EZ3D_VMC_HOST
 #   docker compose -f docker-compose.yml -f docker-compose.tls.yml up   # HTTPS/WSS on 8443
 # Then: audience http://127.0.0.1:8080/, operator http://127.0.0.1:8080/operator,
 # solver API http://127.0.0.1:8002/docs. See docs/operations.md (cameras, TLS, other hosts).
@@ -95,6 +96,18 @@ services:
       interval: 10s
       timeout: 5s
       retries: 3
+
+  vmc:
+    <<: *ez3d
+    profiles: ["vmc"]
+    command: ["ez3d", "vmc", "--host", "${EZ3D_VMC_HOST:-host.docker.internal}", "--port", "39539"]
+    environment:
+      <<: *env
+    extra_hosts:
+      - "host.docker.internal:host-gateway"
+    depends_on:
+      solver:
+        condition: service_started
 
 volumes:
   ez3d-data:

@@ -15,7 +15,7 @@ say() { printf '\033[1mez3d setup:\033[0m %s\n' "$*" >&2; }
 # Node.js + npm for the web page's three.js, Chromium for the browser tests.
 debs=(python3-venv libegl1 libgl1 libgl1-mesa-dri libegl-mesa0)
 command -v npm >/dev/null || debs+=(nodejs npm)   # NodeSource's nodejs brings its own npm
-[ "$PROFILE" = test ] && debs+=(chromium iproute2 nginx-light openssl)
+[ "$PROFILE" = test ] && debs+=(chromium iproute2 nginx-light openssl xvfb)
 missing=()
 for p in "${debs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

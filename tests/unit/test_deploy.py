@@ -50,7 +50,7 @@ def ez3d_services():
 def test_every_command_is_a_real_ez3d_subcommand_that_parses():
     parser = build_parser()
     services = ez3d_services()
-    assert {"capture", "solver", "web"} <= set(services)
+    assert {"capture", "solver", "web", "vmc"} <= set(services)
     for name, svc in services.items():
         cmd = [re.sub(r"\$\{[^}]*:-([^}]*)\}", r"\1", c) for c in svc["command"]]
         args = parser.parse_args(cmd[1:])
