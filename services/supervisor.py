@@ -2,7 +2,9 @@
 them all on Ctrl-C.
 
 A child that exits or is killed is restarted at once the first time, then with exponential
-back-off (0.5 s doubling to 10 s; reset after it has run for 30 s), and the reason is logged. SIGINT/SIGTERM stop every child
+back-off (0.5 s doubling to 10 s; reset after it has run for 30 s), and the reason is logged.
+A child that exits with status 2 (it cannot run as configured: no camera, no display) is retried
+every 10 s only. SIGINT/SIGTERM stop every child
 (SIGTERM, then SIGKILL after a grace period) so every port is free when ``up`` returns.
 """
 from __future__ import annotations
@@ -24,6 +26,8 @@ ROLES = {
     "projector": ("desktop",),
 }
 STABLE_S = 30.0
+MAX_BACKOFF_S = 10.0
+USAGE_ERROR = 2          # the exit status of a service that cannot run as configured
 GRACE_S = 4.0
 
 
@@ -79,10 +83,14 @@ class Supervisor:
                             continue
                         reason = describe_exit(code)
                         c.history.append(reason)
+                        if code == USAGE_ERROR:
+                            # it cannot run as configured (no camera, no display...): its own log
+                            # says why; retry slowly in case the cause goes away (a camera plugged in)
+                            c.backoff = MAX_BACKOFF_S
                         log.warning("%s %s; restarting in %.1f s", c.name, reason, c.backoff)
                         c.proc = None
                         c.next_start = now + c.backoff
-                        c.backoff = min(max(c.backoff * 2, 0.5), 10.0)
+                        c.backoff = min(max(c.backoff * 2, 0.5), MAX_BACKOFF_S)
                     elif now >= c.next_start:
                         c.restarts += 1
                         c.start(self.env)
