@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import shutil
 import socket
 import subprocess
 import sys
@@ -85,7 +86,7 @@ def run_phase(fps: float, seconds: float, warmup: float, source: str | None, siz
     from ez3d.shared.bus import Subscriber
 
     ports = {k: _free_port() for k in ("frames_port", "solver_port", "snapshot_port", "rest_port", "web_port")}
-    tmp = Path(tempfile.mkdtemp(prefix="ez3d-bench-"))
+    tmp = Path(tempfile.mkdtemp(prefix="ez3d-bench-solver-"))
     env = {**os.environ, **{f"EZ3D_{k.upper()}": str(v) for k, v in ports.items()}, "EZ3D_DATA_DIR": str(tmp / "data")}
     cap = [sys.executable, "-m", "ez3d", "capture", "--fps", str(fps), "--width", str(size[0]), "--height", str(size[1])]
     if source:
@@ -165,6 +166,7 @@ def run_phase(fps: float, seconds: float, warmup: float, source: str | None, siz
                 p.wait(15)
             except subprocess.TimeoutExpired:
                 os.killpg(p.pid, 9)
+        shutil.rmtree(tmp, ignore_errors=True)          # logs and data of the run (tails quoted on failure)
 
 
 def run(args) -> int:
