@@ -1,16 +1,37 @@
-"""``ez3d bench TARGET``: performance benchmarks (figures for BENCHMARKS.md; never timed tests).
+"""``ez3d bench TARGET``: performance benchmarks and the measurements behind the defaults
+(figures for BENCHMARKS.md and the docs; never timed tests).
 
-Targets: ``web`` (audience fan-out over /ws, one server or several behind nginx) and
-``desktop`` (the desktop renderer's frame rate, CPU and shader blending side by side).
+Targets: ``solver`` (the live show: stereo pairs/s, capture → publish latency, per-stage
+timings), ``filters`` (every filter design: jitter on still segments against lag on fast moves),
+``solvers`` (ratio against learned per shape), ``web`` (audience fan-out over /ws, one server or
+several behind nginx) and ``desktop`` (the desktop renderer's frame rate, CPU and shader blending
+side by side).
 """
 from __future__ import annotations
 
+import importlib
 import json
+
+# target → (module, its add-arguments function, its run function)
+TARGETS = {
+    "solver": ("ez3d.solver.bench", "add_arguments", "run"),
+    "filters": ("ez3d.solver.benches", "add_filters_arguments", "run_filters"),
+    "solvers": ("ez3d.solver.benches", "add_solvers_arguments", "run_solvers"),
+}
+HELP = {"solver": "the live show: stereo pairs/s, capture→publish latency, per-stage timings",
+        "filters": "every filter design: jitter on still segments vs lag on fast moves (videos, truth)",
+        "solvers": "ratio vs learned per shape: error against truth, consistency between views"}
 
 
 def register(sub) -> None:
-    b = sub.add_parser("bench", help="performance benchmarks: web (audience fan-out), desktop (frame rate)")
+    b = sub.add_parser("bench", help="benchmarks: solver (pairs/s, latency, stages), filters, solvers, web "
+                                     "(audience fan-out), desktop (frame rate)")
     t = b.add_subparsers(dest="target", metavar="TARGET", required=True)
+    for name, (module, add, run) in TARGETS.items():
+        mod = importlib.import_module(module)
+        p = t.add_parser(name, help=HELP.get(name, name))
+        getattr(mod, add)(p)
+        p.set_defaults(func=getattr(mod, run))
     w = t.add_parser("web", help="audience fan-out: sockets, frame rate, delivery latency")
     w.add_argument("--clients", type=int, default=200, help="WebSocket clients (default 200)")
     w.add_argument("--rate", type=float, default=60.0, help="frames per second published (default 60)")
