@@ -9,7 +9,8 @@ for a still photo) unless ``sequence=True``; video frames are a sequence.
 
 Two stages, so a take can be solved twice without tracking it twice: :func:`track_pairs`
 (both views of each pair through the pipeline's trackers) and :func:`solve_tracked_pairs` (the
-pipeline's per-frame solve); :func:`run_solve` streams one into the other.
+pipeline's per-frame solve); :func:`run_solve` joins them, by default in two passes (the take's
+own frames calibrate the performer's expressions, then the weights are solved again).
 
 Records (:func:`solve_record`): ``frame``, ``ok``, ``quality`` [left, right], ``reprojection_px``,
 ``landmarks3d`` (68 × [x, y, z] cm, left camera frame, or null), ``head`` {q, t}, ``distances``
@@ -209,7 +210,7 @@ def solve_record(index: int, res: FrameResult, names=None, mesh: bool = False) -
 
 @dataclass
 class Tracked:
-    """One pair after tracking: what :func:`solve_tracked_pairs` needs (the images are gone).
+    """One pair after tracking: what :func:`solve_tracked` needs (the images are gone).
     ``error``: why the pair cannot be solved (sizes differ, an image could not be read...)."""
 
     index: int
@@ -258,31 +259,55 @@ def track_pairs(pipeline: StereoPipeline, reader: PairReader, sequence: bool | N
         progress(n, n)
 
 
+def solve_tracked(pipeline: StereoPipeline, tr: Tracked) -> FrameResult:
+    """The pipeline's per-frame solve of one :class:`Tracked` pair. A pair whose calibration does
+    not fit its images (another aspect ratio; resized images get a scaled calibration) or that
+    could not be tracked gives a result with ``ok`` false and the reason."""
+    reason = tr.error or (pipeline.fit_calibration(tr.size) if tr.size else "")
+    if reason or tr.left is None or tr.right is None:
+        res = FrameResult(False, tr.t, reason=reason or "not tracked")
+    else:
+        try:
+            res = pipeline.solve_tracked(tr.left, tr.right, tr.t, {"track": tr.track_ms})
+        except Exception as e:
+            log.exception("frame %d failed", tr.index)
+            res = FrameResult(False, tr.t, reason=f"error: {type(e).__name__}: {e}")
+    if tr.problems:
+        res.reason = "; ".join(tr.problems + ([res.reason] if res.reason else []))
+    return res
+
+
 def solve_tracked_pairs(pipeline: StereoPipeline, tracked, mesh: bool = False) -> Iterator[dict]:
-    """Stage 2: the pipeline's per-frame solve of each :class:`Tracked` pair, one record each. A
-    pair whose calibration does not fit its images (another aspect ratio; resized images get a
-    scaled calibration) or that could not be tracked gives a record with ``ok`` false and the
-    reason."""
+    """Stage 2, single pass: one record per :class:`Tracked` pair, solved with the pipeline's
+    current expression calibration, streaming."""
     for tr in tracked:
-        reason = tr.error or (pipeline.fit_calibration(tr.size) if tr.size else "")
-        if reason or tr.left is None or tr.right is None:
-            res = FrameResult(False, tr.t, reason=reason or "not tracked")
-        else:
-            try:
-                res = pipeline.solve_tracked(tr.left, tr.right, tr.t, {"track": tr.track_ms})
-            except Exception as e:
-                log.exception("frame %d failed", tr.index)
-                res = FrameResult(False, tr.t, reason=f"error: {type(e).__name__}: {e}")
-        if tr.problems:
-            res.reason = "; ".join(tr.problems + ([res.reason] if res.reason else []))
-        yield solve_record(tr.index, res, tr.names, mesh)
+        yield solve_record(tr.index, solve_tracked(pipeline, tr), tr.names, mesh)
+
+
+def solve_two_pass(pipeline: StereoPipeline, tracked, mesh: bool = False, filtered: bool = False) -> list[dict]:
+    """Stage 2, two passes (the default of ``ez3d solve``): solve every pair, calibrate the
+    performer's expressions from the whole take (its resting frames and each pose's peak:
+    :func:`ez3d.solver.exprcalib.calibrate_offline`), then solve the weights again with that
+    calibration. ``filtered``: pass the second-pass weights through the pipeline's filter bank."""
+    from .exprcalib import calibrate_offline
+
+    tracked = list(tracked)
+    results = [solve_tracked(pipeline, tr) for tr in tracked]
+    cal = calibrate_offline(results, base=pipeline.active_calibration())
+    pipeline.resolve(results, cal, filtered=filtered)
+    return [solve_record(tr.index, res, tr.names, mesh) for tr, res in zip(tracked, results)]
 
 
 def run_solve(pipeline: StereoPipeline, reader: PairReader, sequence: bool | None = None, mesh: bool = False,
-              progress: Callable[[int, int], None] | None = None) -> Iterator[dict]:
-    """Track and solve every pair of ``reader`` with ``pipeline``, streaming: exactly one
-    record per pair (:func:`track_pairs`, then :func:`solve_tracked_pairs`)."""
-    return solve_tracked_pairs(pipeline, track_pairs(pipeline, reader, sequence, progress), mesh)
+              progress: Callable[[int, int], None] | None = None, two_pass: bool = True,
+              filtered: bool = False) -> Iterator[dict]:
+    """Track and solve every pair of ``reader`` with ``pipeline``: exactly one record per pair.
+    ``two_pass`` (default): calibrate expressions from the take itself before the weights are
+    final (:func:`solve_two_pass`); otherwise stream with the pipeline's calibration."""
+    tracked = track_pairs(pipeline, reader, sequence, progress)
+    if two_pass:
+        return iter(solve_two_pass(pipeline, tracked, mesh, filtered))
+    return solve_tracked_pairs(pipeline, tracked, mesh)
 
 
 class Progress:
