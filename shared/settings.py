@@ -85,6 +85,8 @@ class CaptureSettings(Common):
     loop: bool = Field(True, description="restart video files at their end")
     script: str = Field("default", description="performer script: a built-in name or a JSON/CSV file")
     photo: str | None = Field(None, description="performer photo (default: a face shipped in a dependency)")
+    performer_rig: str = Field("thesis", description="performer cameras: thesis, ideal (+ :key=value,...) or a calibration file")
+    performer_effects: str = Field("", description="performer camera faults, e.g. noise=2,blur=0.6,exposure=0.15,drop=0.02")
     calib: Path | None = Field(None, description="stereo calibration of the cameras (source=cameras/files)")
 
 

@@ -5,7 +5,9 @@ ones: ``frame`` (source frame index), ``missing`` (sides that failed this time),
 (hash of the rig calibration when the source knows it) and, on the first frames and every
 ``CALIB_EVERY`` frames after, ``calib`` (the calibration itself, in the calibration file format),
 so a solver that starts late learns the rig without a side channel. A side that failed is
-published as an empty placeholder buffer and listed in ``missing``.
+published as an empty placeholder buffer and listed in ``missing``. A synthetic source adds
+``truth`` (its ground truth of the pair: non-zero weights, head pose, 68 3D landmarks in cm,
+distance, script segment; see :func:`ez3d.capture.performer.truth.compact`).
 """
 from __future__ import annotations
 
@@ -43,10 +45,11 @@ def open_source(s: CaptureSettings) -> Source:
         return PhotoSource(s.photo, s.fps)
     try:
         from .performer.source import PerformerSource
-    except ImportError:
-        log.warning("the synthetic performer is not available in this build; using the photo source")
+        return PerformerSource(s)
+    except (ImportError, SourceError) as e:
+        # the show must still start (e.g. on a machine without EGL): the lighter photo source
+        log.warning("the synthetic performer cannot start (%s); using the photo source", e)
         return PhotoSource(s.photo, s.fps)
-    return PerformerSource(s)
 
 
 def _calib_payload(source: Source):
@@ -76,6 +79,8 @@ class CaptureService:
             else:
                 parts.append(encode_image(side, img, self.s.encoding, self.s.jpeg_quality))
         header = {"t_capture": frame.t_capture, "frame": frame.index, "missing": missing}
+        if "truth" in frame.meta:
+            header["truth"] = frame.meta["truth"]
         if self.calib_id:
             header["calib_id"] = self.calib_id
             if self.published < 3 or self.published % CALIB_EVERY == 0:

@@ -2,4 +2,4 @@
 ``func``; ``func(args)`` builds the settings and calls the service's ``main``."""
 
 # The order is the order of `ez3d --help`.
-COMMANDS = ("up", "capture", "solver", "web", "desktop", "filters", "config")
+COMMANDS = ("up", "capture", "solver", "web", "desktop", "performer", "bench", "filters", "config")

@@ -18,8 +18,13 @@ def register(sub) -> None:
     c.add_argument("--height", type=int)
     c.add_argument("--encoding", choices=["jpeg", "png", "raw"])
     c.add_argument("--jpeg-quality", dest="jpeg_quality", type=int)
-    c.add_argument("--script", help="performer script: built-in name or JSON/CSV file")
+    c.add_argument("--script", help="performer script: built-in name (default, calibration, expressions, head, "
+                                     "talk, still) or a JSON/CSV timeline")
     c.add_argument("--photo", help="performer photo (a file, or astronaut / grace_hopper)")
+    c.add_argument("--rig", dest="performer_rig", help="performer cameras: thesis, ideal, thesis:baseline=12,k1=-0.2 "
+                                                        "or a calibration file")
+    c.add_argument("--effects", dest="performer_effects", help="performer camera faults, e.g. "
+                                                               "noise=2,blur=0.6,exposure=0.15,drop=0.02,late=0.02")
     c.add_argument("--calib", help="calibration file of the cameras")
     c.set_defaults(func=run)
 

@@ -1,0 +1,264 @@
+"""Rendering the performer through both virtual cameras with moderngl (EGL, headless).
+
+One pass per view, both views side by side in one framebuffer, one read back. Each vertex is
+projected exactly as :func:`cv2.projectPoints` does (pinhole, then the camera's radial and
+tangential distortion, then ``K``), so the lens is real and the vertices land where the
+calibration file says; inside a triangle the image is interpolated (the face's triangles span a
+few pixels, where the curvature of the distortion is far below a hundredth of a pixel).
+Exposure, vignetting and sensor noise are applied in the same pass; blur (rarely wanted) is a
+Gaussian on the CPU.
+
+Surfaces (per triangle, :data:`KINDS`): photo-textured skin; eyelids (the photo blended towards
+the photo's closed-eyed version as each eye closes); teeth (procedural enamel, gaps, gum line); vertex-
+coloured flesh (tongue, mouth walls, throat). ``color`` multiplies (ambient occlusion, tint).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import cameras
+
+SCENE_VERT = """
+uniform mat3 view_R;         // left camera frame -> this camera
+uniform vec3 view_T;
+uniform vec4 fK;             // fx, fy, cx, cy (pixels)
+uniform vec4 dist_a;         // k1, k2, p1, p2
+uniform vec2 dist_b;         // k3, r2 limit (beyond it the polynomial is held: no fold-back)
+uniform vec2 size;           // image size of this view (pixels)
+in vec3 in_pos; in vec2 in_uv; in vec3 in_color; in vec4 in_aux;
+out vec2 v_uv; out vec3 v_color; out vec4 v_aux;
+const float NEAR = 2.0, FAR = 3000.0;
+void main() {
+    vec3 p = view_R * in_pos + view_T;
+    float z = max(p.z, 1e-3);
+    vec2 x = p.xy / z;
+    float r2 = min(dot(x, x), dist_b.y);
+    float radial = 1.0 + r2 * (dist_a.x + r2 * (dist_a.y + r2 * dist_b.x));
+    vec2 xd = x * radial + vec2(2.0 * dist_a.z * x.x * x.y + dist_a.w * (r2 + 2.0 * x.x * x.x),
+                                dist_a.z * (r2 + 2.0 * x.y * x.y) + 2.0 * dist_a.w * x.x * x.y);
+    vec2 px = vec2(fK.x * xd.x + fK.z, fK.y * xd.y + fK.w);
+    vec2 ndc = 2.0 * (px + 0.5) / size - 1.0;          // image row 0 -> framebuffer row 0
+    float zn = (p.z * (FAR + NEAR) - 2.0 * FAR * NEAR) / (FAR - NEAR);
+    gl_Position = vec4(ndc * p.z, zn, p.z);
+    v_uv = in_uv; v_color = in_color; v_aux = in_aux;
+}
+"""
+# One fragment program per surface kind and effect set (#defines): a software rasteriser runs
+# every branch of a shader for every pixel, so unused code must not be in it.
+SCENE_FRAG = """
+uniform sampler2D photo;
+uniform sampler2D closed;     // the photo with its eyes closed
+uniform vec2 blink;          // closing of the right and left lids, 0..1
+uniform float gain;          // exposure
+uniform float noise;         // sensor noise std (0..1 units)
+uniform float vignette;      // darkening at the corners
+uniform float seed;
+uniform vec2 origin;         // this view's first pixel in the framebuffer
+uniform vec2 size;
+in vec2 v_uv; in vec3 v_color; in vec4 v_aux;
+out vec4 f_color;
+
+float hash(vec2 p) {
+    vec3 p3 = fract(vec3(p.xyx) * 0.1031 + seed);
+    p3 += dot(p3, p3.yzx + 33.33);
+    return fract((p3.x + p3.y) * p3.z);
+}
+
+void main() {
+    vec3 c;
+#if defined(KIND_PHOTO)
+    c = texture(photo, v_uv).rgb * v_color;
+#elif defined(KIND_LID)
+    // eyelids: aux = (eye 1 right / 2 left, weight, closed-look texture coordinate)
+    float b = v_aux.x < 1.5 ? blink.x : blink.y;
+    float k = v_aux.y * smoothstep(0.25, 0.95, b);
+    c = mix(texture(photo, v_uv).rgb, texture(closed, v_aux.zw).rgb, k) * v_color;
+#elif defined(KIND_TEETH)
+    // teeth: aux.x runs along the arch (tooth units), aux.y up the tooth (0 edge .. 1 gum)
+    float f = fract(v_aux.x);
+    float gap = smoothstep(0.0, 0.14, f) * smoothstep(0.0, 0.14, 1.0 - f);
+    float edge = smoothstep(0.0, 0.15, v_aux.y);
+    vec3 enamel = vec3(0.88, 0.85, 0.78) * (0.55 + 0.45 * gap) * (0.8 + 0.2 * edge);
+    c = mix(enamel, vec3(0.66, 0.33, 0.33), smoothstep(0.80, 0.92, v_aux.y)) * v_color;
+#else
+    c = v_color;
+#endif
+    vec2 q = gl_FragCoord.xy - origin;
+#ifdef VIGNETTE
+    vec2 d = (q / size - 0.5) * 2.0;
+    c *= 1.0 - vignette * dot(d, d) * 0.5;
+#endif
+    c *= gain;
+#ifdef NOISE
+    vec3 n = vec3(hash(q) + hash(q + 1.3) + hash(q + 2.7) + hash(q + 4.1),
+                  hash(q + 5.9) + hash(q + 7.3) + hash(q + 8.6) + hash(q + 9.8),
+                  hash(q + 11.1) + hash(q + 12.4) + hash(q + 13.9) + hash(q + 15.2)) - 2.0;
+    c += noise * 1.7320508 * n;          // sum of 4 uniforms: variance 1/3 -> std 1
+#endif
+    f_color = vec4(c, 1.0);
+}
+"""
+KINDS = ("PHOTO", "LID", "TEETH", "FLESH")   # kind 0..3, drawn in this order
+
+
+@dataclass
+class Effects:
+    """Per-view image effects of one frame: exposure ``gain``, sensor ``noise`` (std in 8-bit
+    levels), ``blur`` (Gaussian sigma in pixels), ``vignette`` (0..1), noise ``seed``."""
+
+    gain: float = 1.0
+    noise: float = 0.0
+    blur: float = 0.0
+    vignette: float = 0.0
+    seed: float = 0.0
+
+
+def _lens_limit(K: np.ndarray, D: np.ndarray, size) -> float:
+    """The squared normalised radius beyond which the distortion polynomial stops being used:
+    past the image's corners (with room), and before it would fold back (for k1 < 0)."""
+    W, H = size
+    corners = np.array([[0, 0], [W, 0], [0, H], [W, H]], float)
+    r2c = float(np.max(np.sum(((corners - K[[0, 1], [2, 2]]) / K[[0, 1], [0, 1]]) ** 2, axis=1)))
+    k1, k2 = (list(np.ravel(D)) + [0.0, 0.0])[:2]
+    k3 = float(np.ravel(D)[4]) if np.size(D) > 4 else 0.0
+    r2 = np.linspace(0, 16 * max(r2c, 1e-3), 4000)
+    rd = np.sqrt(r2) * (1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3)
+    rising = np.nonzero(np.diff(rd) <= 0)[0]
+    fold = float(r2[rising[0]]) if len(rising) else float(r2[-1])
+    return float(min(fold, 4.0 * r2c))
+
+
+class StereoRenderer:
+    """Draws a scene of fixed topology through the two cameras of ``calib``.
+
+    Parameters
+    ----------
+    ctx : moderngl.Context
+    calib : StereoCalibration
+    texture : (H, W, 3) uint8
+        The photo (with its padding).
+    closed : (H, W, 3) uint8
+        The same texture with the eyes closed (:func:`.eyes.closed_texture`).
+    uv, color, aux : (N, 2), (N, 3), (N, 4)
+        Static per-vertex attributes.
+    tris : (T, 3) int
+    tri_kind : (T,) int
+        Surface of each triangle (index into :data:`KINDS`).
+    clear : (3,) float
+        Colour where nothing is drawn.
+    """
+
+    def __init__(self, ctx, calib, texture, closed, uv, color, aux, tris, tri_kind, clear=(0.2, 0.2, 0.22)):
+        import moderngl
+
+        self.ctx, self.calib = ctx, calib
+        W, H = calib.image_size
+        self.size = (W, H)
+        self.n = len(uv)
+        self.clear_color = tuple(float(v) for v in clear)
+        self.photo = ctx.texture(texture.shape[1::-1], 3, np.ascontiguousarray(texture).tobytes())
+        self.photo.build_mipmaps()
+        self.photo.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        self.photo.repeat_x = self.photo.repeat_y = False
+        self.lid = ctx.texture(closed.shape[1::-1], 3, np.ascontiguousarray(closed[..., :3]).tobytes())
+        self.lid.build_mipmaps()
+        self.lid.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        self.lid.repeat_x = self.lid.repeat_y = False
+        self.vbo_pos = ctx.buffer(reserve=self.n * 12, dynamic=True)
+        static = np.hstack([uv, color, aux]).astype(np.float32)
+        self.vbo_static = ctx.buffer(static.tobytes())
+        tri_kind = np.asarray(tri_kind, int)
+        order = np.argsort(tri_kind, kind="stable")
+        self.ibo = ctx.buffer(np.ascontiguousarray(np.asarray(tris)[order], np.int32).tobytes())
+        counts = np.bincount(tri_kind, minlength=len(KINDS))
+        starts = np.r_[0, np.cumsum(counts)[:-1]]
+        self.ranges = [(k, int(st) * 3, int(c) * 3) for k, (st, c) in enumerate(zip(starts, counts)) if c]
+        self._programs: dict[tuple, tuple] = {}
+        self.views = []
+        for cam in (0, 1):
+            K, D = (calib.K1, calib.D1) if cam == 0 else (calib.K2, calib.D2)
+            D = np.ravel(D).astype(float)
+            d5 = np.zeros(5)
+            d5[: min(5, len(D))] = D[:5]
+            if np.any(D[5:]):
+                raise ValueError("the performer renders the 5-coefficient distortion model (k1 k2 p1 p2 k3) only")
+            R, T = cameras.camera_pose(calib, cam)
+            self.views.append({
+                "view_R": np.ascontiguousarray(R.T, np.float32).tobytes(),     # column-major for GLSL
+                "view_T": tuple(float(x) for x in T),
+                "fK": (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2])),
+                "dist_a": tuple(float(x) for x in d5[:4]), "dist_b": (float(d5[4]), _lens_limit(K, d5, (W, H))),
+                "origin": (float(cam * W), 0.0),
+            })
+        self.color_rb = ctx.renderbuffer((2 * W, H), 3)
+        self.depth_rb = ctx.depth_renderbuffer((2 * W, H))
+        self.fbo = ctx.framebuffer([self.color_rb], self.depth_rb)
+        self._out = np.empty((H, 2 * W, 3), np.uint8)
+
+    def _program(self, kind: int, noise: bool, vignette: bool):
+        key = (kind, noise, vignette)
+        if key not in self._programs:
+            defs = f"#version 330\n#define KIND_{KINDS[kind]}\n" + ("#define NOISE\n" if noise else "") \
+                + ("#define VIGNETTE\n" if vignette else "")
+            prog = self.ctx.program(vertex_shader="#version 330\n" + SCENE_VERT, fragment_shader=defs + SCENE_FRAG)
+            vao = self.ctx.vertex_array(prog, [(self.vbo_pos, "3f", "in_pos"),
+                                               (self.vbo_static, "2f 3f 4f", "in_uv", "in_color", "in_aux")],
+                                        self.ibo, skip_errors=True)
+            for name, unit in (("photo", 0), ("closed", 1)):
+                if name in prog:
+                    prog[name].value = unit
+            prog["size"].value = tuple(float(v) for v in self.size)
+            self._programs[key] = (prog, vao)
+        return self._programs[key]
+
+    def render(self, positions: np.ndarray, blink=(0.0, 0.0), effects=(Effects(), Effects())):
+        """Draw ``positions`` ``(N, 3)`` (cm, left camera frame) in both views.
+
+        Returns
+        -------
+        (left, right) : two (H, W, 3) uint8 RGB images, views into one buffer that the next call
+        overwrites (copy to keep).
+        """
+        import cv2
+        import moderngl
+
+        ctx = self.ctx
+        self.vbo_pos.write(np.ascontiguousarray(positions, np.float32).tobytes())
+        W, H = self.size
+        self.fbo.use()
+        ctx.viewport = (0, 0, 2 * W, H)
+        self.fbo.clear(*self.clear_color, 1.0, depth=1.0)
+        ctx.enable(moderngl.DEPTH_TEST)
+        self.photo.use(0)
+        self.lid.use(1)
+        for cam, v in enumerate(self.views):
+            e = effects[cam]
+            ctx.viewport = (cam * W, 0, W, H)
+            values = dict(v, blink=(float(blink[0]), float(blink[1])), gain=float(e.gain),
+                          noise=float(e.noise) / 255.0, vignette=float(e.vignette), seed=float(e.seed % 997.0) * 0.013)
+            for kind, first, count in self.ranges:
+                prog, vao = self._program(kind, e.noise > 0, e.vignette > 0)
+                for name, val in values.items():
+                    if name in prog:
+                        if isinstance(val, bytes):
+                            prog[name].write(val)
+                        else:
+                            prog[name].value = val
+                vao.render(moderngl.TRIANGLES, vertices=count, first=first)
+        ctx.disable(moderngl.DEPTH_TEST)
+        self.fbo.read_into(self._out, components=3)
+        left, right = self._out[:, :W], self._out[:, W:]
+        for img, e in ((left, effects[0]), (right, effects[1])):
+            if e.blur > 0.05:
+                img[...] = cv2.GaussianBlur(img, (0, 0), e.blur)
+        return left, right
+
+    def release(self) -> None:
+        for prog, vao in self._programs.values():
+            vao.release()
+            prog.release()
+        for o in (self.vbo_pos, self.vbo_static, self.ibo, self.photo, self.lid, self.color_rb,
+                  self.depth_rb, self.fbo):
+            o.release()

@@ -1,0 +1,136 @@
+"""``ez3d bench TARGET``: measure a part of the product on this machine and print JSON.
+
+Targets: ``performer`` (the synthetic performer: stereo pairs rendered per second at its rig's
+resolution, with and without camera effects, and the JPEG encoding the capture service adds),
+``performer-truth`` (the solver's pipeline on a performer take against its ground truth:
+found ratio, 2D/3D landmark error, head pose error, weight errors, the tracker's own scores at
+each pose's peak) and ``performer-depth`` (the thesis' Table 4.4 on a still face at 40–80 cm). Figures go into BENCHMARKS.md with the command, the machine and the date;
+they are never checked by tests (a shared machine is too noisy for thresholds).
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+
+import numpy as np
+
+
+def register(sub) -> None:
+    b = sub.add_parser("bench", help="measure a part of the product on this machine (JSON)")
+    b.add_argument("target", choices=sorted(TARGETS), help="what to measure")
+    b.add_argument("--frames", type=int, default=300, help="pairs to render per measurement")
+    b.add_argument("--repeat", type=int, default=3, help="measurements; the median is reported")
+    b.add_argument("--photo", help="performer photo (default astronaut)")
+    b.add_argument("--script", help="performer script for performer-truth (default: default)")
+    b.set_defaults(func=run)
+
+
+def machine() -> dict:
+    info = {"cpus": os.cpu_count(), "python": platform.python_version(), "machine": platform.machine(),
+            "date": time.strftime("%Y-%m-%d")}
+    try:
+        info["load_1min"] = round(os.getloadavg()[0], 2)
+    except OSError:
+        pass
+    return info
+
+
+def bench_performer(args) -> dict:
+    from ez3d.capture.performer.stage import Performer
+    from ez3d.shared.codec import encode_image
+
+    t0 = time.perf_counter()
+    perf = Performer(photo=args.photo)
+    startup = time.perf_counter() - t0
+    gl = perf.ctx.info.get("GL_RENDERER", "?")
+    W, H = perf.calib.image_size
+
+    def run_once(effects: str | None):
+        if effects is not None:
+            from ez3d.capture.performer.effects import CameraEffects
+            perf.effects = CameraEffects.parse(effects)
+        times = []
+        for i in range(args.frames):
+            a = time.perf_counter()
+            perf.frame(i)
+            times.append(time.perf_counter() - a)
+        return float(np.median(times)), len(times) / sum(times)
+
+    run_once(None)                                   # warm up (shader compiles, caches)
+    clean = [run_once("") for _ in range(max(1, args.repeat))]
+    noisy = [run_once("noise=2,exposure=0.15,vignette=0.2") for _ in range(max(1, args.repeat))]
+    f = perf.frame(0)
+    enc = []
+    for _ in range(50):
+        a = time.perf_counter()
+        encode_image("left", f.left, "jpeg", 85)
+        encode_image("right", f.right, "jpeg", 85)
+        enc.append(time.perf_counter() - a)
+    perf.close()
+    med = lambda xs, k: float(np.median([x[k] for x in xs]))
+    return {
+        "target": "performer", "size": [W, H], "frames": args.frames, "repeat": args.repeat,
+        "renderer": gl, "startup_s": round(startup, 2),
+        "pairs_per_s": round(med(clean, 1), 1), "pair_ms_median": round(1000 * med(clean, 0), 2),
+        "pairs_per_s_effects": round(med(noisy, 1), 1), "pair_ms_median_effects": round(1000 * med(noisy, 0), 2),
+        "jpeg_pair_ms_median": round(1000 * float(np.median(enc)), 2),
+        "machine": machine(),
+    }
+
+
+def _take(perf, frames: int, distances=(None,)):
+    """Render ``frames`` of the performer's script (per distance) in memory."""
+    out, n = [], 0
+    for d in distances:
+        for i in range(frames):
+            sample = perf.script.sample(i / perf.fps)
+            if d is not None:
+                sample.head["distance"] = d
+            f = perf.frame_of(sample, n)
+            out.append((f.left, f.right, f.truth))
+            n += 1
+    return out
+
+
+def bench_performer_truth(args) -> dict:
+    """The solver's pipeline (two trackers + StereoPipeline) on a take of the default script."""
+    from ez3d.capture.performer.evaluate import evaluate
+    from ez3d.capture.performer.stage import Performer
+    from ez3d.solver.tracking import FaceTracker
+
+    perf = Performer(photo=args.photo, script=args.script or "default")
+    take = _take(perf, args.frames)
+    perf.close()
+    rep = evaluate(take, perf.calib, lambda name: FaceTracker(name=name))
+    return {"target": "performer-truth", "script": args.script or "default", **rep.summary(), "machine": machine()}
+
+
+def bench_performer_depth(args) -> dict:
+    """The thesis' Table 4.4: lip width (48-54) of a still face at 40, 50, ..., 80 cm."""
+    from ez3d.capture.performer.evaluate import evaluate
+    from ez3d.capture.performer.stage import Performer
+    from ez3d.solver.tracking import FaceTracker
+
+    perf = Performer(photo=args.photo, script="still")
+    dists = (40.0, 50.0, 60.0, 70.0, 80.0)
+    take = _take(perf, args.frames, dists)
+    perf.close()
+    rep = evaluate(take, perf.calib, lambda name: FaceTracker(name=name))
+    by = rep.lip_width_by_distance()
+    means = [m for m, _ in by.values()]
+    truth = float(np.linalg.norm(np.subtract(take[0][2]["landmarks3d"][48], take[0][2]["landmarks3d"][54])))
+    return {"target": "performer-depth", "frames_per_distance": args.frames, "truth_lip_width_cm": round(truth, 4),
+            "lip_width_cm": {str(int(d)): [round(m, 4), round(sd, 4)] for d, (m, sd) in by.items()},
+            "spread_percent": round(100 * (max(means) - min(means)) / float(np.mean(means)), 3),
+            "worst_std_cm": round(max(sd for _, sd in by.values()), 4), "machine": machine()}
+
+
+TARGETS = {"performer": bench_performer, "performer-truth": bench_performer_truth,
+           "performer-depth": bench_performer_depth}
+
+
+def run(args) -> int:
+    print(json.dumps(TARGETS[args.target](args)))
+    return 0
