@@ -31,7 +31,8 @@ class Report:
     views_found: int = 0                                  # views in which the tracker found the face
     err3d_cm: list = field(default_factory=list)          # per frame: median over the 68 points
     err2d_px: list = field(default_factory=list)          # per frame and view: median over the 68 points
-    pose_deg: list = field(default_factory=list)
+    pose_deg: list = field(default_factory=list)          # per frame, the solver's head frame aligned at frame 0
+    pose_abs_deg: list = field(default_factory=list)      # per frame, rotations compared as they are
     weight_err: dict = field(default_factory=dict)        # shape -> per-frame |solved - truth|
     peak_scores: dict = field(default_factory=dict)       # shape -> tracker scores where truth >= 0.99
     lip_width_cm: list = field(default_factory=list)      # (distance, solved 48-54 width)
@@ -54,6 +55,7 @@ class Report:
             "landmarks2d_median_px": med(self.err2d_px),
             "head_pose_median_deg": med(self.pose_deg),
             "head_pose_p95_deg": round(float(np.quantile(self.pose_deg, 0.95)), 3) if self.pose_deg else None,
+            "head_pose_abs_median_deg": med(self.pose_abs_deg),
             "weights_mae": {k: round(float(np.mean(v)), 4) for k, v in self.weight_err.items() if v},
             "tracker_scores_at_peak": {k: round(float(np.median(v)), 3) for k, v in self.peak_scores.items() if v},
             "table": {k: [round(a, 3), round(b, 3)] for k, (a, b) in self.table.items()},
@@ -104,6 +106,7 @@ def evaluate(frames, calib, make_tracker, table=None) -> Report:
     rep.frames = len(results)
     table = table or calibration_table(truths, [r.distances if r.ok and not r.mono else None for r, _, _ in results])
     rep.table = table
+    align = None
     for (res, rl, rr), tr in zip(results, truths):
         for side, r in (("left", rl), ("right", rr)):
             rep.views_found += bool(r.ok)
@@ -120,7 +123,10 @@ def evaluate(frames, calib, make_tracker, table=None) -> Report:
         truth68 = np.asarray(tr["landmarks3d"], float)
         rep.err3d_cm.append(float(np.median(np.linalg.norm(res.points68 - truth68, axis=1))))
         Rt = headpose.matrix_from_quaternion(tr["head"]["q"])
-        rep.pose_deg.append(headpose.angle_deg(res.pose.R, Rt))
+        if align is None:       # the solver's head frame is its own: align it once, on its reference frame
+            align = Rt.T @ res.pose.R
+        rep.pose_deg.append(headpose.angle_deg(res.pose.R, Rt @ align))
+        rep.pose_abs_deg.append(headpose.angle_deg(res.pose.R, Rt))
         weights = expressions.weights_from_distances(res.distances, table)
         for k in SCORED:
             if k in w:

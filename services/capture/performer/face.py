@@ -24,7 +24,7 @@ from .lift import FaceModel, lift
 
 log = logging.getLogger(__name__)
 
-VERSION = 3                     # bump when the lift, rig or refinement change what is stored
+VERSION = 4                     # bump when the lift, rig or refinement change what is stored
 BUILTIN_DIR = Path(__file__).with_name("faces")
 # Expressions a photo shows that its rest pose should not: the tracker's score × this factor
 # is taken back out (a smiling photo needs more than its score to read as neutral).
@@ -58,23 +58,25 @@ def rest_weights(scores: dict[str, float]) -> dict[str, float]:
             if scores.get(k, 0.0) >= REST_MIN}
 
 
-def prepare(photo: np.ndarray, ctx, tracker_factory, iterations: int = 4) -> dict:
+def prepare(photo: np.ndarray, ctx, tracker_factory, iterations: int = 6) -> dict:
     """Track ``photo`` and refine its depth: the record :func:`build` needs (slow)."""
-    from .refine import consistent_depth
+    from .refine import consistent_head
 
     with tracker_factory() as tr:
         r = tr.predict(photo, 0.0)
     if not r.ok:
         raise ValueError("no face found in the photo")
     rest = rest_weights(r.scores)
-    mesh, history = consistent_depth(photo, r.mesh, ctx, tracker_factory, iterations=iterations, rest=rest)
+    mesh, uv_px, history = consistent_head(photo, r.mesh, ctx, tracker_factory, iterations=iterations, rest=rest)
     return {"version": VERSION, "photo": photo_key(photo), "model": _model_key(), "rest": rest,
-            "mesh": np.round(mesh, 3).tolist(), "residual_cm": [round(h, 4) for h in history]}
+            "mesh": np.round(mesh, 3).tolist(), "uv_px": np.round(uv_px, 3).tolist(),
+            "residual_cm": [round(h, 4) for h in history]}
 
 
 def _valid(rec, photo) -> bool:
     return (isinstance(rec, dict) and rec.get("version") == VERSION and rec.get("photo") == photo_key(photo)
-            and rec.get("model") == _model_key() and np.shape(rec.get("mesh")) == (478, 3))
+            and rec.get("model") == _model_key() and np.shape(rec.get("mesh")) == (478, 3)
+            and np.shape(rec.get("uv_px")) == (478, 2))
 
 
 def load_record(name: str, photo: np.ndarray, cache_dir: Path | None) -> dict | None:
@@ -101,6 +103,6 @@ def build(photo: np.ndarray, name: str, ctx, tracker_factory, cache_dir: Path | 
                 atomic.write_json(Path(cache_dir) / f"{photo_key(photo)}.json", rec)
             except OSError as e:
                 log.warning("cannot cache the prepared performer in %s: %s", cache_dir, e)
-    model = lift(photo, np.asarray(rec["mesh"], float), rest=rec.get("rest") or {})
+    model = lift(photo, np.asarray(rec["mesh"], float), uv_px=np.asarray(rec["uv_px"], float))
     head = Head(model)
     return PerformerFace(name or "photo", model, head, eyes.closed_texture(model, head.closed_face), rec)

@@ -85,6 +85,17 @@ class FaceModel:
         h, w = self.texture.shape[:2]
         return ((np.asarray(px, float) + self.pad + 0.5) / np.array([w, h])).astype(np.float32)
 
+    def photo_points(self, pts: np.ndarray | None = None) -> np.ndarray:
+        """Head-frame points (default: the neutral face) → photo pixels and depth ``(N, 3)``
+        (pixel units): the form :func:`lift` takes."""
+        R, t, s = self.to_photo
+        return ((self.neutral if pts is None else pts) @ R.T + t) / s
+
+    def texture_px(self) -> np.ndarray:
+        """The photo pixel each face vertex's texture comes from ``(478, 2)``."""
+        h, w = self.texture.shape[:2]
+        return self.uv.astype(np.float64) * np.array([w, h]) - self.pad - 0.5
+
     @property
     def landmarks68(self) -> np.ndarray:
         """``(68, 3)`` neutral iBUG points (head frame), through the solver's own mapping."""
@@ -97,12 +108,14 @@ def _smoothstep(e0, e1, x):
 
 
 def lift(photo: np.ndarray, mesh_px: np.ndarray, ipd_cm: float = IPD_CM,
-         rest: dict[str, float] | None = None) -> FaceModel:
+         rest: dict[str, float] | None = None, uv_px: np.ndarray | None = None) -> FaceModel:
     """Lift ``photo`` with the tracker's ``(478, 3)`` points on it into a :class:`FaceModel`.
 
-    ``rest``: expression weights the photo already shows (e.g. the tracker's own smile score on
-    it); the rig takes them back out so the model's rest pose is neutral. A mouth that is open in
-    the photo is closed (the lips meet over the teeth, their texture drawn onto the lips).
+    ``mesh_px``: each vertex's photo pixel and depth (pixel units); ``uv_px``: the photo pixel
+    its texture comes from (default: the same pixel). ``rest``: expression weights the photo
+    already shows (e.g. the tracker's own smile score on it); the rig takes them back out so the
+    model's rest pose is neutral. A mouth that is open in the photo is closed (the lips meet over
+    the teeth, their texture drawn onto the lips).
 
     Raises
     ------
@@ -126,10 +139,18 @@ def lift(photo: np.ndarray, mesh_px: np.ndarray, ipd_cm: float = IPD_CM,
     pad = int(0.6 * max(w, h))
     texture = padded(photo[..., :3], pad)
     size = np.array([w + 2 * pad, h + 2 * pad], float)
-    uv = ((mesh_px[:, :2] + pad + 0.5) / size).astype(np.float32)
+    tex_px = mesh_px[:, :2] if uv_px is None else np.asarray(uv_px, np.float64)
+    uv = ((tex_px + pad + 0.5) / size).astype(np.float32)
     neutral, uv = _to_rest(neutral, uv, rest or {})
+    if rest:
+        # the rest pose moved points the head frame is made of: make it the frame of the result
+        n68 = MAPPING @ neutral
+        f = headpose.kabsch(headpose.head_frame(n68), n68)          # old = R2 new + t2
+        neutral = (neutral - f.t) @ f.R
+        R, t = R @ f.R, R @ f.t + t
 
-    shell, shell_px, skin, follow, src, stris = _shell(mesh_px, neutral, s, R, t)
+    oval = list(topo.FACE_OVAL)
+    shell, shell_px, skin, follow, src, stris = _shell(uv[oval] * size - pad - 0.5, neutral, s, R, t)
     shell_uv = ((shell_px + pad + 0.5) / size).astype(np.float32)
     border = np.concatenate([photo[:4].reshape(-1, 3), photo[-4:].reshape(-1, 3),
                              photo[:, :4].reshape(-1, 3), photo[:, -4:].reshape(-1, 3)])
@@ -191,12 +212,17 @@ def padded(photo: np.ndarray, pad: int) -> np.ndarray:
     return np.ascontiguousarray((ext * (1 - a) + soft * a).astype(np.uint8))
 
 
-def _shell(mesh_px, neutral, s, R, t):
-    """Rings around the face oval: positions (head frame), photo pixels, skin and follow weights."""
+def _shell(oval_px, neutral, s, R, t):
+    """Rings around the face oval: positions (head frame), photo pixels, skin and follow weights.
+
+    ``oval_px``: the photo pixels the oval vertices' texture comes from. Ring k is that outline
+    scaled about the face's centre; the first ring *is* the oval (its vertices' positions and
+    texture), and the offset between where a vertex is and where its texture came from fades out
+    over the next rings, so the shell meets the face without a seam."""
     oval = np.array(topo.FACE_OVAL)
     n = len(oval)
-    c_px = mesh_px[oval, :2].mean(axis=0)
-    o_px = mesh_px[oval, :2]
+    c_px = oval_px.mean(axis=0)
+    o_px = oval_px
     o_head = neutral[oval]
     z_plane = float(o_head[:, 2].max() + PLANE_BEHIND_CM)
     centre = neutral[oval].mean(axis=0)
@@ -205,22 +231,21 @@ def _shell(mesh_px, neutral, s, R, t):
     # head weight: hair above stays with the head longer than the neck below the chin
     r0 = np.where(up > 0, 1.3 + 0.35 * up, 1.3 + 0.25 * up)
     r1 = np.where(up > 0, 2.0 + 0.6 * up, 2.0 + 0.5 * up)
+
+    def at(px, z):
+        """The head point whose photo pixel is ``px`` and whose head-frame depth is ``z``:
+        P = R h + t with P = (x, y, Z), Z chosen so that h_z = z."""
+        xy = px * s
+        Z = t[2] + (z - R[0, 2] * (xy[:, 0] - t[0]) - R[1, 2] * (xy[:, 1] - t[1])) / R[2, 2]
+        return (np.column_stack([xy, Z]) - t) @ R
+
+    offset = o_head - at(o_px, o_head[:, 2])
     pos, uvs, skin, follow, src = [], [], [], [], []
     for k, sc in enumerate(RING_SCALES):
         px = c_px + sc * (o_px - c_px)
         # depth: from the oval's own depth back to the plane (in the head frame's z)
-        bend = _smoothstep(1.0, 1.6, sc)
-        z = o_head[:, 2] + (z_plane - o_head[:, 2]) * bend
-        # position in the head frame: the photo point at that pixel, at depth z
-        xy_photo = px * s
-        # solve for the head point whose photo-frame x, y are xy_photo and head z is z:
-        # P = R h + t  →  h = R^T (P - t); P = (x, y, Z) with Z chosen so that h_z = z.
-        # h_z = R[:, 2] · (P - t) = R[0,2](x - t0) + R[1,2](y - t1) + R[2,2](Z - t2)
-        Z = t[2] + (z - R[0, 2] * (xy_photo[:, 0] - t[0]) - R[1, 2] * (xy_photo[:, 1] - t[1])) / R[2, 2]
-        P = np.column_stack([xy_photo, Z])
-        hpos = (P - t) @ R
-        if k == 0:
-            hpos = o_head.copy()
+        z = o_head[:, 2] + (z_plane - o_head[:, 2]) * _smoothstep(1.0, 1.6, sc)
+        hpos = o_head.copy() if k == 0 else at(px, z) + offset * (1.0 - _smoothstep(1.0, 1.4, sc))
         pos.append(hpos)
         uvs.append(px)
         skin.append(1.0 - _smoothstep(r0, r1, sc))

@@ -25,8 +25,9 @@ from .render import StereoRenderer
 
 log = logging.getLogger(__name__)
 
-VIEWS = ((0.0, 0.0), (-14.0, 0.0), (14.0, 0.0), (0.0, -9.0), (0.0, 9.0))   # (yaw, pitch) degrees
-DISTANCE_CM = 55.0
+# (yaw, pitch) in degrees and distance in cm of the views each round tracks (both cameras)
+VIEWS = ((0.0, 0.0, 55.0), (-14.0, 0.0, 55.0), (14.0, 0.0, 55.0), (0.0, -9.0, 55.0), (0.0, 9.0, 55.0),
+         (0.0, 0.0, 40.0), (0.0, 0.0, 80.0))
 
 
 def _rot(yaw: float, pitch: float) -> np.ndarray:
@@ -84,33 +85,62 @@ def triangulate_views(views) -> np.ndarray:
     return X
 
 
-def consistent_depth(photo: np.ndarray, mesh_px: np.ndarray, ctx, tracker_factory, iterations: int = 4,
-                     damping: float = 0.8, rest: dict[str, float] | None = None) -> tuple[np.ndarray, list[float]]:
-    """The tracker's points on ``photo`` with their depth corrected as described above.
+def texture_at(query: np.ndarray, pts: np.ndarray, tex: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Where on the texture the surface shows at photo-plane points ``query`` ``(Q, 2)``, for a
+    mesh with vertices at ``pts`` ``(N, 2)`` textured from ``tex`` ``(N, 2)``: barycentric
+    interpolation in the triangle holding each point (or, outside the mesh, extrapolation from
+    the nearest one)."""
+    a, b, c = pts[tris[:, 0]], pts[tris[:, 1]], pts[tris[:, 2]]
+    v0, v1 = b - a, c - a
+    det = v0[:, 0] * v1[:, 1] - v0[:, 1] * v1[:, 0]
+    det = np.where(np.abs(det) < 1e-12, 1e-12, det)
+    d = query[:, None, :] - a[None]                               # (Q, T, 2)
+    l1 = (d[..., 0] * v1[:, 1] - d[..., 1] * v1[:, 0]) / det
+    l2 = (v0[:, 0] * d[..., 1] - v0[:, 1] * d[..., 0]) / det
+    l0 = 1 - l1 - l2
+    worst = np.minimum(np.minimum(l0, l1), l2)                    # ≥ 0 inside
+    k = np.argmax(worst, axis=1)
+    q = np.arange(len(query))
+    l0, l1, l2 = l0[q, k], l1[q, k], l2[q, k]
+    t = tris[k]
+    return l0[:, None] * tex[t[:, 0]] + l1[:, None] * tex[t[:, 1]] + l2[:, None] * tex[t[:, 2]]
+
+
+def consistent_head(photo: np.ndarray, mesh_px: np.ndarray, ctx, tracker_factory, iterations: int = 4,
+                    damping: float = 0.8, rest: dict[str, float] | None = None):
+    """The tracker's points on ``photo`` moved to where the tracker sees them on the rendered head.
+
+    Each round renders the neutral head from :data:`VIEWS`, tracks every view, triangulates the
+    478 points over all views and moves each vertex towards that point: along the photo's line
+    of sight as such, and across it *together with its texture coordinate* (the texture under
+    the vertex's new place), so the image does not change while the vertex comes to sit where
+    the tracker reports it.
 
     Returns
     -------
-    mesh_px : (478, 3)
-        Pixels and corrected depth (pixel units), for :func:`.lift.lift`.
+    mesh_px, uv_px : (478, 3), (478, 2)
+        Vertices (photo pixels and depth, pixel units) and their texture pixels, for
+        :func:`.lift.lift` (``rest`` already applied).
     residual_cm : list of float
         Median 3D distance between the tracker's triangulated points and the vertices, per round.
     """
-    mesh = np.asarray(mesh_px, np.float64).copy()
+    model = lift(photo, np.asarray(mesh_px, np.float64), rest=rest)
+    mesh, uv_px = model.photo_points(), model.texture_px()
     calib = ideal_rig()
-    poses = []
-    for yaw, pitch in VIEWS:
-        poses.append(Pose(_rot(yaw, pitch), np.array([calib.baseline_cm / 2, 0.0, DISTANCE_CM])))
+    poses = [Pose(_rot(yaw, pitch), np.array([calib.baseline_cm / 2, 0.0, dist])) for yaw, pitch, dist in VIEWS]
     history = []
     for it in range(iterations + 1):
-        model = lift(photo, mesh, rest=rest)
+        model = lift(photo, mesh, uv_px=uv_px)
         head = Head(model)
         X = triangulate_views(track_views(ctx, head, calib, poses, tracker_factory))
         err = X - model.neutral
         history.append(float(np.median(np.linalg.norm(err[: T.N_SURFACE], axis=1))))
+        log.debug("head round %d: median residual %.3f cm", it, history[-1])
         if it == iterations:
             break
-        R, _, s = model.to_photo
-        d = R[2]                                  # the photo's line of sight, in the head frame
-        mesh[:, 2] += damping * (err @ d) / s
-        log.debug("depth round %d: median residual %.3f cm", it, history[-1])
-    return mesh, history
+        new = model.photo_points(model.neutral + damping * err)
+        surf = slice(0, T.N_SURFACE)
+        uv_px = uv_px.copy()
+        uv_px[surf] = texture_at(new[surf, :2], mesh[surf, :2], uv_px[surf], model.tris)
+        mesh = new
+    return mesh, uv_px, history
