@@ -68,14 +68,15 @@ def prepare(photo: np.ndarray, ctx, tracker_factory, iterations: int = 6) -> dic
         raise ValueError("no face found in the photo")
     rest = rest_weights(r.scores)
     mesh, uv_px, history = consistent_head(photo, r.mesh, ctx, tracker_factory, iterations=iterations, rest=rest)
-    return {"version": VERSION, "photo": photo_key(photo), "model": _model_key(), "rest": rest,
+    return {"version": VERSION, "photo": photo_key(photo), "model": _model_key(), "rest": rest, "rest_gain": REST_GAIN,
             "mesh": np.round(mesh, 3).tolist(), "uv_px": np.round(uv_px, 3).tolist(),
             "residual_cm": [round(h, 4) for h in history]}
 
 
 def _valid(rec, photo) -> bool:
     return (isinstance(rec, dict) and rec.get("version") == VERSION and rec.get("photo") == photo_key(photo)
-            and rec.get("model") == _model_key() and np.shape(rec.get("mesh")) == (478, 3)
+            and rec.get("model") == _model_key() and rec.get("rest_gain") == REST_GAIN
+            and np.shape(rec.get("mesh")) == (478, 3)
             and np.shape(rec.get("uv_px")) == (478, 2))
 
 

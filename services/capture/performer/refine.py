@@ -25,9 +25,11 @@ from .render import StereoRenderer
 
 log = logging.getLogger(__name__)
 
+OBSERVE = (0, 2)      # the looks of a fresh tracker at each view that count (0: its first, as offline
+                      # tools see a still; 2: as it follows a video)
 # (yaw, pitch) in degrees and distance in cm of the views each round tracks (both cameras)
 VIEWS = ((0.0, 0.0, 55.0), (-14.0, 0.0, 55.0), (14.0, 0.0, 55.0), (0.0, -9.0, 55.0), (0.0, 9.0, 55.0),
-         (0.0, 0.0, 40.0), (0.0, 0.0, 80.0))
+         (0.0, 0.0, 40.0), (0.0, 0.0, 47.0), (0.0, 0.0, 65.0), (0.0, 0.0, 80.0))
 
 
 def _rot(yaw: float, pitch: float) -> np.ndarray:
@@ -53,15 +55,14 @@ def track_views(ctx, head: Head, calib, poses, tracker_factory):
                 K, D = (calib.K1, calib.D1) if cam == 0 else (calib.K2, calib.D2)
                 P = np.hstack([Rc @ pose.R, (Rc @ pose.t + Tc).reshape(3, 1)])      # head → camera
                 with tracker_factory() as tr:
-                    res = None
-                    for k in range(2):
+                    for k in range(3):
                         res = tr.predict(img, 0.04 * k)
-                if not res.ok:
-                    out.append((P, None))
-                    continue
-                px = res.mesh[:, :2].astype(np.float64) - 0.5          # MediaPipe: pixel centres at +0.5
-                xy = cv2.undistortPoints(px.reshape(-1, 1, 2), K, D).reshape(-1, 2)
-                out.append((P, xy))
+                        if k in OBSERVE:
+                            if not res.ok:
+                                out.append((P, None))
+                                continue
+                            px = res.mesh[:, :2].astype(np.float64) - 0.5    # MediaPipe: pixel centres at +0.5
+                            out.append((P, cv2.undistortPoints(px.reshape(-1, 1, 2), K, D).reshape(-1, 2)))
     finally:
         r.release()
     return out
