@@ -1,7 +1,9 @@
 """``ez3d bench TARGET``: measure a part of the product on this machine and print JSON.
 
 Targets: ``performer`` (the synthetic performer: stereo pairs rendered per second at its rig's
-resolution, with and without camera effects, and the JPEG encoding the capture service adds),
+resolution (wall clock, and CPU time of all the process' threads per pair, which a busy shared
+machine disturbs less), with and without camera effects, and the JPEG encoding the capture
+service adds),
 ``performer-truth`` (the solver's pipeline on a performer take against its ground truth:
 found ratio, 2D/3D landmark error, head pose error, weight errors, the tracker's own scores at
 each pose's peak) and ``performer-depth`` (the thesis' Table 4.4 on a still face at 40–80 cm). Figures go into BENCHMARKS.md with the command, the machine and the date;
@@ -52,11 +54,13 @@ def bench_performer(args) -> dict:
             from ez3d.capture.performer.effects import CameraEffects
             perf.effects = CameraEffects.parse(effects)
         times = []
+        c0 = time.process_time()
         for i in range(args.frames):
             a = time.perf_counter()
             perf.frame(i)
             times.append(time.perf_counter() - a)
-        return float(np.median(times)), len(times) / sum(times)
+        cpu = (time.process_time() - c0) / len(times)        # all threads (llvmpipe's too)
+        return float(np.median(times)), len(times) / sum(times), cpu
 
     run_once(None)                                   # warm up (shader compiles, caches)
     clean = [run_once("") for _ in range(max(1, args.repeat))]
@@ -74,7 +78,9 @@ def bench_performer(args) -> dict:
         "target": "performer", "size": [W, H], "frames": args.frames, "repeat": args.repeat,
         "renderer": gl, "startup_s": round(startup, 2),
         "pairs_per_s": round(med(clean, 1), 1), "pair_ms_median": round(1000 * med(clean, 0), 2),
+        "cpu_ms_per_pair": round(1000 * med(clean, 2), 2),
         "pairs_per_s_effects": round(med(noisy, 1), 1), "pair_ms_median_effects": round(1000 * med(noisy, 0), 2),
+        "cpu_ms_per_pair_effects": round(1000 * med(noisy, 2), 2),
         "jpeg_pair_ms_median": round(1000 * float(np.median(enc)), 2),
         "machine": machine(),
     }

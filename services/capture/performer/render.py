@@ -54,17 +54,12 @@ uniform vec2 blink;          // closing of the right and left lids, 0..1
 uniform float gain;          // exposure
 uniform float noise;         // sensor noise std (0..1 units)
 uniform float vignette;      // darkening at the corners
-uniform float seed;
+uniform sampler2D grain;     // 256×256 RGB of N(0, 1) noise
+uniform vec2 noise_shift;    // where this frame's noise starts in the tile (pixels)
 uniform vec2 origin;         // this view's first pixel in the framebuffer
 uniform vec2 size;
 in vec2 v_uv; in vec3 v_color; in vec4 v_aux;
 out vec4 f_color;
-
-float hash(vec2 p) {
-    vec3 p3 = fract(vec3(p.xyx) * 0.1031 + seed);
-    p3 += dot(p3, p3.yzx + 33.33);
-    return fract((p3.x + p3.y) * p3.z);
-}
 
 void main() {
     vec3 c;
@@ -92,10 +87,8 @@ void main() {
 #endif
     c *= gain;
 #ifdef NOISE
-    vec3 n = vec3(hash(q) + hash(q + 1.3) + hash(q + 2.7) + hash(q + 4.1),
-                  hash(q + 5.9) + hash(q + 7.3) + hash(q + 8.6) + hash(q + 9.8),
-                  hash(q + 11.1) + hash(q + 12.4) + hash(q + 13.9) + hash(q + 15.2)) - 2.0;
-    c += noise * 1.7320508 * n;          // sum of 4 uniforms: variance 1/3 -> std 1
+    // Gaussian sensor noise: a tile of N(0, 1) values, shifted to a new place every frame
+    c += noise * texture(grain, (q + noise_shift) / 256.0).rgb;
 #endif
     f_color = vec4(c, 1.0);
 }
@@ -113,6 +106,12 @@ class Effects:
     blur: float = 0.0
     vignette: float = 0.0
     seed: float = 0.0
+
+
+def _shift(seed: float) -> tuple[float, float]:
+    """A pseudo-random offset into the noise tile for one frame and view (whole pixels)."""
+    k = int(seed) * 2654435761 % (1 << 32)
+    return float(k % 256), float((k >> 8) % 256)
 
 
 def _lens_limit(K: np.ndarray, D: np.ndarray, size) -> float:
@@ -166,6 +165,10 @@ class StereoRenderer:
         self.lid.build_mipmaps()
         self.lid.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
         self.lid.repeat_x = self.lid.repeat_y = False
+        rng = np.random.default_rng(12345)
+        self.grain = ctx.texture((256, 256), 3, rng.standard_normal((256, 256, 3)).astype("f4").tobytes(), dtype="f4")
+        self.grain.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self.grain.repeat_x = self.grain.repeat_y = True
         self.vbo_pos = ctx.buffer(reserve=self.n * 12, dynamic=True)
         static = np.hstack([uv, color, aux]).astype(np.float32)
         self.vbo_static = ctx.buffer(static.tobytes())
@@ -206,7 +209,7 @@ class StereoRenderer:
             vao = self.ctx.vertex_array(prog, [(self.vbo_pos, "3f", "in_pos"),
                                                (self.vbo_static, "2f 3f 4f", "in_uv", "in_color", "in_aux")],
                                         self.ibo, skip_errors=True)
-            for name, unit in (("photo", 0), ("closed", 1)):
+            for name, unit in (("photo", 0), ("closed", 1), ("grain", 2)):
                 if name in prog:
                     prog[name].value = unit
             prog["size"].value = tuple(float(v) for v in self.size)
@@ -233,11 +236,13 @@ class StereoRenderer:
         ctx.enable(moderngl.DEPTH_TEST)
         self.photo.use(0)
         self.lid.use(1)
+        self.grain.use(2)
         for cam, v in enumerate(self.views):
             e = effects[cam]
             ctx.viewport = (cam * W, 0, W, H)
             values = dict(v, blink=(float(blink[0]), float(blink[1])), gain=float(e.gain),
-                          noise=float(e.noise) / 255.0, vignette=float(e.vignette), seed=float(e.seed % 997.0) * 0.013)
+                          noise=float(e.noise) / 255.0, vignette=float(e.vignette),
+                          noise_shift=_shift(e.seed))
             for kind, first, count in self.ranges:
                 prog, vao = self._program(kind, e.noise > 0, e.vignette > 0)
                 for name, val in values.items():
@@ -259,6 +264,6 @@ class StereoRenderer:
         for prog, vao in self._programs.values():
             vao.release()
             prog.release()
-        for o in (self.vbo_pos, self.vbo_static, self.ibo, self.photo, self.lid, self.color_rb,
+        for o in (self.vbo_pos, self.vbo_static, self.ibo, self.photo, self.lid, self.grain, self.color_rb,
                   self.depth_rb, self.fbo):
             o.release()
