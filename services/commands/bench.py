@@ -114,23 +114,35 @@ def bench_performer_truth(args) -> dict:
 
 
 def bench_performer_depth(args) -> dict:
-    """The thesis' Table 4.4: lip width (48-54) of a still face at 40, 50, ..., 80 cm."""
+    """The thesis' Table 4.4: lip width (48-54) of a still face at 40, 50, ..., 80 cm, each distance
+    its own recording (as in the thesis), tracked as a sequence and also with the tracker fresh
+    on every frame (as ``ez3d solve`` reads a folder of images)."""
     from ez3d.capture.performer.evaluate import evaluate
     from ez3d.capture.performer.stage import Performer
     from ez3d.solver.tracking import FaceTracker
 
     perf = Performer(photo=args.photo, script="still")
     dists = (40.0, 50.0, 60.0, 70.0, 80.0)
-    take = _take(perf, args.frames, dists)
+    out = {"target": "performer-depth", "frames_per_distance": args.frames}
+    takes = {d: _take(perf, args.frames, (d,)) for d in dists}
     perf.close()
-    rep = evaluate(take, perf.calib, lambda name: FaceTracker(name=name))
-    by = rep.lip_width_by_distance()
-    means = [m for m, _ in by.values()]
-    truth = float(np.linalg.norm(np.subtract(take[0][2]["landmarks3d"][48], take[0][2]["landmarks3d"][54])))
-    return {"target": "performer-depth", "frames_per_distance": args.frames, "truth_lip_width_cm": round(truth, 4),
-            "lip_width_cm": {str(int(d)): [round(m, 4), round(sd, 4)] for d, (m, sd) in by.items()},
-            "spread_percent": round(100 * (max(means) - min(means)) / float(np.mean(means)), 3),
-            "worst_std_cm": round(max(sd for _, sd in by.values()), 4), "machine": machine()}
+    truth = takes[40.0][0][2]["landmarks3d"]
+    out["truth_lip_width_cm"] = round(float(np.linalg.norm(np.subtract(truth[48], truth[54]))), 4)
+    for mode in ("sequence", "fresh"):
+        by = {}
+        for d, take in takes.items():
+            if mode == "sequence":
+                by.update(evaluate(take, perf.calib, lambda name: FaceTracker(name=name)).lip_width_by_distance())
+            else:
+                widths = [w for f in take for w in
+                          [evaluate([f], perf.calib, lambda name: FaceTracker(name=name)).lip_width_cm[0][1]]]
+                by[d] = (float(np.mean(widths)), float(np.std(widths)))
+        means = [m for m, _ in by.values()]
+        out[mode] = {"lip_width_cm": {str(int(d)): [round(m, 4), round(sd, 4)] for d, (m, sd) in by.items()},
+                     "spread_percent": round(100 * (max(means) - min(means)) / float(np.mean(means)), 3),
+                     "worst_std_cm": round(max(sd for _, sd in by.values()), 4)}
+    out["machine"] = machine()
+    return out
 
 
 TARGETS = {"performer": bench_performer, "performer-truth": bench_performer_truth,
