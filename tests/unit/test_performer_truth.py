@@ -55,7 +55,9 @@ def test_head_frame_is_the_solvers(perf):
 
 
 def test_rig_shapes_do_what_they_say(perf):
+    from ez3d.capture.performer.rig import SHAPES
     rig = perf.face.head.rig
+    assert set(rig.fields) == set(SHAPES) == set(perf.shapes)
     P0 = rig.deform({})
     assert np.allclose(P0, rig.neutral)
     for name, f in rig.fields.items():

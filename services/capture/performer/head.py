@@ -134,7 +134,7 @@ class Head:
         for code, side in enumerate(("right", "left"), start=1):
             e = T.EYES[side]
             loop = list(e["upper"]) + list(e["lower"])
-            d = T.graph_distance(T.N_SURFACE, self.rig.edges, loop, self.rig._lengths)
+            d = T.graph_distance(T.N_SURFACE, self.rig.edges, loop, self.rig.lengths)
             dist = np.r_[d, np.full(T.N_MESH - T.N_SURFACE, np.inf)]
             region = surface & (dist <= LID_REACH_CM)
             on = np.all(region[tris], axis=1)

@@ -182,8 +182,8 @@ def _to_rest(neutral: np.ndarray, uv: np.ndarray, rest: dict[str, float]):
             fixed[int(b)] = np.array([0.0, mid[i] - 0.02 - out[b, 1], 0.0])
         for v in topo.UPPER_OUTER_LIP + topo.LOWER_OUTER_LIP:
             fixed.setdefault(v, np.zeros(3))
-        region = rig._near(list(up) + list(lo), 1.2)
-        out += rig._harmonic(fixed, region)
+        region = rig.near(list(up) + list(lo), 1.2)
+        out += rig.harmonic(fixed, region)
         # the inner lip edge showed teeth: draw it from a little way onto the lip instead
         for inner, outer in ((topo.UPPER_INNER_LIP[1:-1], topo.UPPER_OUTER_LIP[1:-1]),
                              (topo.LOWER_INNER_LIP[1:-1], topo.LOWER_OUTER_LIP[1:-1])):

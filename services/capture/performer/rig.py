@@ -56,16 +56,16 @@ class Rig:
         self.edges = T.edges(tris)
         self.L = T.laplacian(T.N_SURFACE, self.edges)
         lengths = np.linalg.norm(self.neutral[self.edges[:, 0]] - self.neutral[self.edges[:, 1]], axis=1)
-        self._lengths = lengths
+        self.lengths = lengths
         self.fields: dict[str, np.ndarray] = {}
         self._build()
 
     # -- helpers ------------------------------------------------------------------------
-    def _near(self, sources, radius_cm: float) -> np.ndarray:
-        d = T.graph_distance(T.N_SURFACE, self.edges, sources, self._lengths)
+    def near(self, sources, radius_cm: float) -> np.ndarray:
+        d = T.graph_distance(T.N_SURFACE, self.edges, sources, self.lengths)
         return d <= radius_cm
 
-    def _harmonic(self, fixed: dict[int, np.ndarray], region: np.ndarray) -> np.ndarray:
+    def harmonic(self, fixed: dict[int, np.ndarray], region: np.ndarray) -> np.ndarray:
         """Displacements ``(478, 3)``: ``fixed`` where given, 0 outside ``region``, harmonic
         in between (on the 468 surface vertices; the iris points do not move)."""
         cons = {int(k): np.asarray(v, float) for k, v in fixed.items()}
@@ -148,8 +148,8 @@ class Rig:
                     fixed[v] = np.array([0.0, -lid_up * eye_h[side] / 0.8, 0.0])
                 for v in e["upper"]:
                     fixed[v] = np.zeros(3)
-                region = self._near([corner], 4.5) | self._near(list(e["lower"]), 0.6)
-                f = self._harmonic(fixed, region)
+                region = self.near([corner], 4.5) | self.near(list(e["lower"]), 0.6)
+                f = self.harmonic(fixed, region)
                 cheek_c = 0.5 * (P[corner] + P[e["lower"][0]]) + np.array([0.6 * sx, 0.0, 0.0])
                 g = self._gauss(cheek_c, 1.3)
                 f += g[:, None] * np.array([0.0, -cheek_up, -0.4 * cheek_up])
@@ -169,15 +169,15 @@ class Rig:
             brow = T.BROWS[side]
             for v in brow["upper"] + brow["lower"]:
                 closed[v] = np.zeros(3)
-            region = self._near(list(up) + list(lo), 0.9)
-            self.fields["eyeBlink" + suffix] = self._harmonic(closed, region)
+            region = self.near(list(up) + list(lo), 0.9)
+            self.fields["eyeBlink" + suffix] = self.harmonic(closed, region)
             squint = {v: d * (0.25 if d[1] > 0 else 1.6) for v, d in closed.items()}
             squint.update({v: np.zeros(3) for v in brow["upper"] + brow["lower"]})
-            self.fields["eyeSquint" + suffix] = self._harmonic(squint, region)
+            self.fields["eyeSquint" + suffix] = self.harmonic(squint, region)
             wide = {int(v): np.array([0.0, -0.3 * eye_h[side], -0.03]) for v in up[1:-1]}
             wide.update({int(v): np.zeros(3) for v in lo})
             wide.update({v: np.zeros(3) for v in brow["upper"] + brow["lower"]})
-            self.fields["eyeWide" + suffix] = self._harmonic(wide, region)
+            self.fields["eyeWide" + suffix] = self.harmonic(wide, region)
 
             # brows
             bro = brow["upper"] + brow["lower"]
@@ -192,17 +192,17 @@ class Rig:
             for v in list(up) + list(lo):
                 outer.setdefault(int(v), np.zeros(3))
                 down.setdefault(int(v), np.zeros(3))
-            region_b = self._near(list(bro), 3.2)
+            region_b = self.near(list(bro), 3.2)
             for v in (10, 338, 109, 297, 67, 332, 103):
                 outer[v] = np.zeros(3)
-            self.fields["browOuterUp" + suffix] = self._harmonic(outer, region_b)
-            self.fields["browDown" + suffix] = self._harmonic(down, region_b)
+            self.fields["browOuterUp" + suffix] = self.harmonic(outer, region_b)
+            self.fields["browDown" + suffix] = self.harmonic(down, region_b)
 
             # jaw and mouth sideways
             self.fields["jaw" + suffix] = self.jaw_weight[:, None] * np.array([JAW_SIDE_CM * sx, 0.0, 0.0])
             mouth = {v: np.array([0.6 * sx, 0.0, 0.0]) for loop in lips for v in loop}
             mouth.update({v: np.zeros(3) for v in oval})
-            self.fields["mouth" + suffix] = self._harmonic(mouth, self._near([13, 14], 3.5))
+            self.fields["mouth" + suffix] = self.harmonic(mouth, self.near([13, 14], 3.5))
 
         # inner brows
         inner = {}
@@ -218,7 +218,7 @@ class Rig:
                 inner[v] = np.zeros(3)
         for v in (10, 338, 109, 297, 67, 332, 103):
             inner[v] = np.zeros(3)
-        self.fields["browInnerUp"] = self._harmonic(inner, self._near([9, 107, 336], 3.5))
+        self.fields["browInnerUp"] = self.harmonic(inner, self.near([9, 107, 336], 3.5))
 
         # the lips as the jaw opens (its rotation is applied on top): the corners come in a
         # little and the upper lip lifts off the teeth
@@ -230,7 +230,7 @@ class Rig:
         for v, sx in ((61, -1), (78, -1), (291, 1), (308, 1)):
             jo[v] = np.array([-JAW_CORNERS_IN * sx, 0.0, 0.0])
         jo.update({v: np.zeros(3) for v in oval + [1, 2, 4]})
-        self.fields["jawOpen"] = self._harmonic(jo, self._near([13, 14, 61, 291], 2.5))
+        self.fields["jawOpen"] = self.harmonic(jo, self.near([13, 14, 61, 291], 2.5))
 
         # pucker: lips gather to the centre and come forwards
         pk = {}
@@ -239,7 +239,7 @@ class Rig:
                 u = (P[v, 0] - mouth_c[0]) / half_w
                 pk[v] = np.array([-0.38 * (P[v, 0] - mouth_c[0]), 0.0, -0.55 - 0.25 * (1 - abs(u))])
         pk.update({v: np.zeros(3) for v in oval + [1, 2, 4]})
-        self.fields["mouthPucker"] = self._harmonic(pk, self._near([13, 14, 61, 291], 2.6))
+        self.fields["mouthPucker"] = self.harmonic(pk, self.near([13, 14, 61, 291], 2.6))
 
         # cheek puff: both cheeks out and forwards
         puff = np.zeros((self.n, 3))
