@@ -157,13 +157,13 @@ class StereoRenderer:
         self.size = (W, H)
         self.n = len(uv)
         self.clear_color = tuple(float(v) for v in clear)
+        # bilinear, no mipmaps: within 40-120 cm the photo is magnified (or nearly 1:1), and a
+        # software rasteriser spends a quarter of its time on the mipmap lookups otherwise
         self.photo = ctx.texture(texture.shape[1::-1], 3, np.ascontiguousarray(texture).tobytes())
-        self.photo.build_mipmaps()
-        self.photo.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        self.photo.filter = (moderngl.LINEAR, moderngl.LINEAR)
         self.photo.repeat_x = self.photo.repeat_y = False
         self.lid = ctx.texture(closed.shape[1::-1], 3, np.ascontiguousarray(closed[..., :3]).tobytes())
-        self.lid.build_mipmaps()
-        self.lid.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        self.lid.filter = (moderngl.LINEAR, moderngl.LINEAR)
         self.lid.repeat_x = self.lid.repeat_y = False
         rng = np.random.default_rng(12345)
         self.grain = ctx.texture((256, 256), 3, rng.standard_normal((256, 256, 3)).astype("f4").tobytes(), dtype="f4")
