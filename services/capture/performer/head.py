@@ -26,7 +26,8 @@ from .rig import Rig
 
 PHOTO, LID, TEETH, FLESH = 0, 1, 2, 3
 LID_REACH_CM = 1.1         # how far from the eye opening the closed-eye look reaches
-CAVITY_LIT = 1.0
+CAVITY_LIT = 1.0               # brightness of the mouth's inside
+LOWER_TEETH_EDGE = -0.10        # the lower incisors' edge, cm below the lip line at rest (above it: they show)
 
 
 @dataclass
@@ -210,7 +211,7 @@ class Head:
         tooth = np.sign(S) * 4.6 * np.abs(S) ** 1.12        # tooth index along the arch (incisors wider)
         for upper in (True, False):
             base = len(pos)
-            rows = (-0.75, -0.05, 0.52) if upper else (-0.10, 0.45, 1.0)     # y offsets from the lip line
+            rows = (-0.75, -0.05, 0.52) if upper else (LOWER_TEETH_EDGE, 0.6, 1.1)   # y offsets from the lip line
             hv = (1.0, 0.55, 0.0) if upper else (0.0, 0.55, 1.0)           # 0 at the biting edge
             for r, y in enumerate(rows):
                 for i, s_ in enumerate(S):
