@@ -27,7 +27,7 @@ from .rig import Rig
 PHOTO, LID, TEETH, FLESH = 0, 1, 2, 3
 LID_REACH_CM = 1.1         # how far from the eye opening the closed-eye look reaches
 CAVITY_LIT = 1.0               # brightness of the mouth's inside
-LOWER_TEETH_EDGE = -0.10        # the lower incisors' edge, cm below the lip line at rest (above it: they show)
+LOWER_TEETH_EDGE = -0.10        # lower incisors' edge from the lip line at rest, cm (y down: just above it)
 
 
 @dataclass
