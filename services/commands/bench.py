@@ -1,13 +1,13 @@
-"""``ez3d bench TARGET``: measure a part of the product on this machine and print JSON.
+"""``ez3d bench TARGET``: performance benchmarks (figures for BENCHMARKS.md; never timed tests).
 
-Targets: ``performer`` (the synthetic performer: stereo pairs rendered per second at its rig's
-resolution (wall clock, and CPU time of all the process' threads per pair, which a busy shared
-machine disturbs less), with and without camera effects, and the JPEG encoding the capture
-service adds),
-``performer-truth`` (the solver's pipeline on a performer take against its ground truth:
-found ratio, 2D/3D landmark error, head pose error, weight errors, the tracker's own scores at
-each pose's peak) and ``performer-depth`` (the thesis' Table 4.4 on a still face at 40–80 cm). Figures go into BENCHMARKS.md with the command, the machine and the date;
-they are never checked by tests (a shared machine is too noisy for thresholds).
+Targets: ``web`` (audience fan-out over /ws, one server or several behind nginx), ``desktop``
+(the desktop renderer's frame rate, CPU and shader blending side by side), ``performer`` (the
+synthetic performer: stereo pairs rendered per second at its rig's resolution (wall clock, and
+CPU time of all the process' threads per pair, which a busy shared machine disturbs less), with
+and without camera effects, and the JPEG encoding the capture service adds),
+``performer-truth`` (the solver's pipeline on a performer take against its ground truth: found
+ratio, 2D/3D landmark error, head pose error, weight errors, the tracker's own scores at each
+pose's peak) and ``performer-depth`` (the thesis' Table 4.4 on a still face at 40–80 cm).
 """
 from __future__ import annotations
 
@@ -20,13 +20,66 @@ import numpy as np
 
 
 def register(sub) -> None:
-    b = sub.add_parser("bench", help="measure a part of the product on this machine (JSON)")
-    b.add_argument("target", choices=sorted(TARGETS), help="what to measure")
-    b.add_argument("--frames", type=int, default=300, help="pairs to render per measurement")
-    b.add_argument("--repeat", type=int, default=3, help="measurements; the median is reported")
-    b.add_argument("--photo", help="performer photo (default astronaut)")
-    b.add_argument("--script", help="performer script for performer-truth (default: default)")
-    b.set_defaults(func=run)
+    b = sub.add_parser("bench", help="performance benchmarks: web, desktop, performer (JSON)")
+    t = b.add_subparsers(dest="target", metavar="TARGET", required=True)
+    w = t.add_parser("web", help="audience fan-out: sockets, frame rate, delivery latency")
+    w.add_argument("--clients", type=int, default=200, help="WebSocket clients (default 200)")
+    w.add_argument("--rate", type=float, default=60.0, help="frames per second published (default 60)")
+    w.add_argument("--seconds", type=float, default=10.0, help="measuring time (default 10)")
+    w.add_argument("--servers", type=int, default=1, help="ez3d web processes; more than 1 puts nginx in front")
+    w.add_argument("--procs", type=int, default=2, help="client processes (default 2)")
+    w.set_defaults(func=run_web)
+    d = t.add_parser("desktop", help="desktop renderer frames/s, CPU and shader blending side by side")
+    d.add_argument("--avatar", help="pose-set folder or GLB (default: the built-in head)")
+    d.add_argument("--size", default="1280x720", help="WxH (default 1280x720)")
+    d.add_argument("--frames", type=int, default=240)
+    d.add_argument("--blend", choices=["both", "cpu", "gpu"], default="both")
+    d.add_argument("--data-dir", dest="data_dir", default=".ez3d")
+    d.set_defaults(func=run_desktop)
+    for name, fn, helptext, frames in (
+            ("performer", bench_performer, "synthetic performer: stereo pairs/s, CPU per pair, effects, JPEG", 300),
+            ("performer-truth", bench_performer_truth, "the solver's pipeline on a performer take against its truth", 90),
+            ("performer-depth", bench_performer_depth, "the thesis' Table 4.4 on a still performer at 40-80 cm", 6)):
+        p = t.add_parser(name, help=helptext)
+        p.add_argument("--frames", type=int, default=frames, help=f"pairs to render (default {frames})")
+        p.add_argument("--repeat", type=int, default=3, help="measurements; the median is reported (performer)")
+        p.add_argument("--photo", help="performer photo (default astronaut)")
+        p.add_argument("--script", help="performer script for performer-truth (default: default)")
+        p.set_defaults(func=_printing(fn))
+
+
+def run_web(args) -> int:
+    from ez3d.renderer.web.bench import main
+    return main(args)
+
+
+def run_desktop(args) -> int:
+    from pathlib import Path
+
+    from ez3d.renderer.avatar.loader import load_avatar
+    from ez3d.renderer.desktop.app import bench_scene
+    from ez3d.shared.gl import headless_context
+
+    size = tuple(int(v) for v in args.size.split("x"))
+    ctx = headless_context()
+    av = load_avatar(args.avatar, cache_dir=Path(args.data_dir) / "cache" / "avatars")
+    fbo = ctx.simple_framebuffer(size, samples=0)
+    modes = ["cpu", "gpu"] if args.blend == "both" else [args.blend]
+    res = {m: bench_scene(ctx, fbo, av, size, args.frames, m) for m in modes}
+    out = {"avatar": av.name, "vertices": av.n_vertices, "shapes": len(av.shape_names), "size": list(size),
+           "renderer": ctx.info.get("GL_RENDERER"),
+           **{m: {k: r[k] for k in ("fps", "ms_p50", "ms_p99")} for m, r in res.items()}}
+    if len(res) == 2:
+        out["cpu_over_gpu"] = round(res["cpu"]["fps"] / res["gpu"]["fps"], 2)
+    print(json.dumps(out), flush=True)
+    return 0
+
+
+def _printing(fn):
+    def run(args) -> int:
+        print(json.dumps(fn(args)), flush=True)
+        return 0
+    return run
 
 
 def machine() -> dict:
@@ -143,12 +196,3 @@ def bench_performer_depth(args) -> dict:
                      "worst_std_cm": round(max(sd for _, sd in by.values()), 4)}
     out["machine"] = machine()
     return out
-
-
-TARGETS = {"performer": bench_performer, "performer-truth": bench_performer_truth,
-           "performer-depth": bench_performer_depth}
-
-
-def run(args) -> int:
-    print(json.dumps(TARGETS[args.target](args)))
-    return 0
