@@ -31,8 +31,8 @@ class PerformerSource(Source):
         except (ValueError, OSError, RuntimeError) as e:
             raise SourceError(f"synthetic performer: {e}") from None
         c = self.performer.calib
-        if tuple(c.image_size) != (settings.width, settings.height) and settings.width != 640:
-            log.warning("the performer renders its rig's %dx%d, not --width/--height", *c.image_size)
+        if tuple(c.image_size) != (settings.width, settings.height):
+            log.info("the performer renders its rig's %dx%d (another size: --rig thesis:size=WxH)", *c.image_size)
         self.calibration = c
         self.clock = clock
         self._t0 = clock()
