@@ -3,4 +3,4 @@
 
 # The order is the order of `ez3d --help`.
 COMMANDS = ("up", "capture", "solver", "web", "desktop", "vmc", "calibrate", "track", "solve", "performer",
-            "filters", "bench", "config", "keys", "ping")
+            "filters", "replay", "bench", "config", "keys", "ping")
