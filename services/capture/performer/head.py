@@ -11,8 +11,8 @@ part knows how it moves:
 - mouth interior: a cavity whose rim follows the inner lips, upper teeth rigid with the skull,
   lower teeth and tongue on the jaw.
 
-Materials per triangle (see :data:`.render.KINDS`): photo, eyelid (photo blended to synthetic
-lid skin as the lid closes), teeth, flesh.
+Materials per triangle (see :data:`.render.KINDS`): photo, eye (the photo, shaded), eyelid (the
+photo blended to its closed-eyed version as the lid closes), teeth, flesh.
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ from . import topology as T
 from .lift import FaceModel
 from .rig import Rig
 
-PHOTO, LID, TEETH, FLESH = 0, 1, 2, 3
+PHOTO, EYE, LID, TEETH, FLESH = 0, 1, 2, 3, 4       # materials, as render.KINDS
 LID_REACH_CM = 1.1         # how far from the eye opening the closed-eye look reaches
 CAVITY_LIT = 1.0               # brightness of the mouth's inside
 LOWER_TEETH_EDGE = -0.10        # lower incisors' edge from the lip line at rest, cm (y down: just above it)
@@ -105,7 +105,7 @@ class Head:
             pos = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
             shade = np.clip(0.78 + 0.22 * (gy.ravel() - y0) / (y1 - y0) * 2.0, 0.78, 1.0)
             first = add(pos, model.uv_of(pos), np.repeat(shade[:, None], 3, 1), np.zeros((len(pos), 4)),
-                        np.array(_grid_tris(nu, nv, n)), PHOTO)
+                        np.array(_grid_tris(nu, nv, n)), EYE)
             self.eye_ranges.append((first, len(pos)))
 
         # mouth interior

@@ -8,7 +8,8 @@ few pixels, where the curvature of the distortion is far below a hundredth of a 
 Exposure, vignetting and sensor noise are applied in the same pass; blur (rarely wanted) is a
 Gaussian on the CPU.
 
-Surfaces (per triangle, :data:`KINDS`): photo-textured skin; eyelids (the photo blended towards
+Surfaces (per triangle, :data:`KINDS`): photo-textured skin; the eyeballs (the photo, shaded);
+eyelids (the photo blended towards
 the photo's closed-eyed version as each eye closes); teeth (procedural enamel, gaps, gum line); vertex-
 coloured flesh (tongue, mouth walls, throat). ``color`` multiplies (ambient occlusion, tint).
 """
@@ -64,6 +65,8 @@ out vec4 f_color;
 void main() {
     vec3 c;
 #if defined(KIND_PHOTO)
+    c = texture(photo, v_uv).rgb;
+#elif defined(KIND_EYE)
     c = texture(photo, v_uv).rgb * v_color;
 #elif defined(KIND_LID)
     // eyelids: aux = (eye 1 right / 2 left, weight, closed-look texture coordinate)
@@ -93,7 +96,7 @@ void main() {
     f_color = vec4(c, 1.0);
 }
 """
-KINDS = ("PHOTO", "LID", "TEETH", "FLESH")   # kind 0..3, drawn in this order
+KINDS = ("PHOTO", "EYE", "LID", "TEETH", "FLESH")   # kind 0..4, drawn in this order
 
 
 @dataclass
