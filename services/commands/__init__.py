@@ -2,5 +2,5 @@
 ``func``; ``func(args)`` builds the settings and calls the service's ``main``."""
 
 # The order is the order of `ez3d --help`.
-COMMANDS = ("up", "capture", "solver", "web", "desktop", "vmc", "calibrate", "track", "solve", "filters", "replay",
-            "bench", "config", "keys", "ping")
+COMMANDS = ("up", "capture", "solver", "web", "desktop", "vmc", "calibrate", "track", "solve", "performer",
+            "filters", "replay", "bench", "config", "keys", "ping")

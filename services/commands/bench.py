@@ -4,8 +4,13 @@
 Targets: ``solver`` (the live show: stereo pairs/s, capture → publish latency, per-stage
 timings), ``filters`` (every filter design: jitter on still segments against lag on fast moves),
 ``solvers`` (ratio against learned per shape), ``web`` (audience fan-out over /ws, one server or
-several behind nginx) and ``desktop`` (the desktop renderer's frame rate, CPU and shader blending
-side by side).
+several behind nginx), ``desktop`` (the desktop renderer's frame rate, CPU and shader blending
+side by side), ``performer`` (the synthetic performer: stereo pairs rendered per second at its
+rig's resolution (wall clock, and CPU time of all the process' threads per pair, which a busy
+shared machine disturbs less), with and without camera effects, and the JPEG encoding the capture
+service adds), ``performer-truth`` (the solver's pipeline on a performer take against its ground
+truth: found ratio, 2D/3D landmark error, head pose error, weight errors, the tracker's own scores
+at each pose's peak) and ``performer-depth`` (the thesis' Table 4.4 on a still face at 40–80 cm).
 """
 from __future__ import annotations
 
@@ -17,15 +22,21 @@ TARGETS = {
     "solver": ("ez3d.solver.bench", "add_arguments", "run"),
     "filters": ("ez3d.solver.benches", "add_filters_arguments", "run_filters"),
     "solvers": ("ez3d.solver.benches", "add_solvers_arguments", "run_solvers"),
+    "performer": ("ez3d.capture.performer.bench", "add_speed_arguments", "run_speed"),
+    "performer-truth": ("ez3d.capture.performer.bench", "add_truth_arguments", "run_truth"),
+    "performer-depth": ("ez3d.capture.performer.bench", "add_depth_arguments", "run_depth"),
 }
 HELP = {"solver": "the live show: stereo pairs/s, capture→publish latency, per-stage timings",
         "filters": "every filter design: jitter on still segments vs lag on fast moves (videos, truth)",
-        "solvers": "ratio vs learned per shape: error against truth, consistency between views"}
+        "solvers": "ratio vs learned per shape: error against truth, consistency between views",
+        "performer": "synthetic performer: stereo pairs/s, CPU per pair, effects, JPEG",
+        "performer-truth": "the solver's pipeline on a performer take against its truth",
+        "performer-depth": "the thesis' Table 4.4 on a still performer at 40-80 cm"}
 
 
 def register(sub) -> None:
     b = sub.add_parser("bench", help="benchmarks: solver (pairs/s, latency, stages), filters, solvers, web "
-                                     "(audience fan-out), desktop (frame rate)")
+                                     "(audience fan-out), desktop (frame rate), performer (pairs/s, accuracy)")
     t = b.add_subparsers(dest="target", metavar="TARGET", required=True)
     for name, (module, add, run) in TARGETS.items():
         mod = importlib.import_module(module)
