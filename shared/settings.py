@@ -89,7 +89,8 @@ class CaptureSettings(Common):
     fps: float = Field(30.0, gt=0, le=240, description="frames per second published")
     width: int = Field(640, ge=64, le=4096)
     height: int = Field(480, ge=64, le=4096)
-    encoding: Literal["jpeg", "png", "raw"] = "jpeg"
+    encoding: Literal["auto", "jpeg", "png", "raw"] = Field(
+        "auto", description="frames on the bus: auto = raw when bound to loopback (no codec cost), else jpeg")
     jpeg_quality: int = Field(85, ge=10, le=100)
     loop: bool = Field(True, description="restart video files at their end")
     script: str = Field("default", description="performer script: a built-in name or a JSON/CSV file")
@@ -97,6 +98,15 @@ class CaptureSettings(Common):
     performer_rig: str = Field("thesis", description="performer cameras: thesis, ideal (+ :key=value,...) or a calibration file")
     performer_effects: str = Field("", description="performer camera faults, e.g. noise=2,blur=0.6,exposure=0.15,drop=0.02")
     calib: Path | None = Field(None, description="stereo calibration of the cameras (source=cameras/files)")
+
+
+    @property
+    def wire_encoding(self) -> str:
+        """The encoding frames travel in: ``auto`` is raw on loopback (the solver is on this host:
+        no JPEG encode and decode, ≈ 5 ms of CPU a pair) and JPEG anywhere else (bandwidth)."""
+        if self.encoding != "auto":
+            return self.encoding
+        return "raw" if self.bind in ("127.0.0.1", "localhost", "::1") else "jpeg"
 
 
 class SolverSettings(Common):

@@ -85,7 +85,7 @@ class CaptureService:
                 missing.append(side)
                 parts.append(array_part(side, np.zeros((0,), np.uint8)))
             else:
-                parts.append(encode_image(side, img, self.s.encoding, self.s.jpeg_quality))
+                parts.append(encode_image(side, img, self.s.wire_encoding, self.s.jpeg_quality))
         header = {"t_capture": frame.t_capture, "frame": frame.index, "missing": missing}
         if "truth" in frame.meta:
             header["truth"] = frame.meta["truth"]

@@ -17,6 +17,7 @@ def add_common(p: argparse.ArgumentParser) -> None:
     g.add_argument("--frames-port", dest="frames_port", type=int)
     g.add_argument("--solver-port", dest="solver_port", type=int)
     g.add_argument("--snapshot-port", dest="snapshot_port", type=int)
+    g.add_argument("--clock-port", dest="clock_port", type=int)
     g.add_argument("--rest-port", dest="rest_port", type=int)
     g.add_argument("--web-port", dest="web_port", type=int)
     g.add_argument("--data-dir", dest="data_dir")

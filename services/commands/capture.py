@@ -16,7 +16,8 @@ def register(sub) -> None:
     c.add_argument("--fps", type=float)
     c.add_argument("--width", type=int)
     c.add_argument("--height", type=int)
-    c.add_argument("--encoding", choices=["jpeg", "png", "raw"])
+    c.add_argument("--encoding", choices=["auto", "jpeg", "png", "raw"],
+                   help="frames on the bus (default auto: raw on loopback, jpeg across machines)")
     c.add_argument("--jpeg-quality", dest="jpeg_quality", type=int)
     c.add_argument("--script", help="performer script: built-in name (default, calibration, expressions, head, "
                                      "talk, still) or a JSON/CSV timeline")

@@ -226,39 +226,68 @@ def _rodrigues(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx
 
 
+def _skew_rows(v: np.ndarray) -> np.ndarray:
+    """``(N, 3, 3)`` cross-product matrices [v]× of the rows of ``v``."""
+    S = np.zeros((len(v), 3, 3))
+    S[:, 0, 1], S[:, 0, 2] = -v[:, 2], v[:, 1]
+    S[:, 1, 0], S[:, 1, 2] = v[:, 2], -v[:, 0]
+    S[:, 2, 0], S[:, 2, 1] = -v[:, 1], v[:, 0]
+    return S
+
+
 def refine_stereo(pose: Pose, model: np.ndarray, views, weights: np.ndarray | None = None,
                   iterations: int = 8) -> Pose:
     """Refine ``pose`` by minimising the reprojection error of the rigid ``model`` points
     ``(N, 3)`` (head frame) in every view, robustly (Cauchy IRLS inside Gauss–Newton).
 
     ``views``: a list of ``(project, uv)`` with ``project(points_left_frame) -> (N, 2)`` pixels
-    and ``uv`` ``(N, 2)`` the observed pixels. Kabsch on triangulated points weighs the depth
+    (a :class:`~ez3d.solver.triangulation.Camera` gives its Jacobian too: then each iteration
+    projects once per view) and ``uv`` ``(N, 2)`` the observed pixels. Kabsch on triangulated points weighs the depth
     error (many times the lateral error on a stereo rig) like the lateral one; this fit weighs
     each view's pixels alike, the maximum-likelihood pose under pixel noise.
     """
     w0 = np.ones(len(model)) if weights is None else np.asarray(weights, float)
     R, t = pose.R.copy(), pose.t.copy()
+    analytic = all(hasattr(p, "project_jac") for p, _ in views)
 
     def residuals(R, t):
         X = model @ R.T + t
         return np.concatenate([(p(X) - uv).ravel() for p, uv in views])
 
-    r = residuals(R, t)
+    def residuals_and_jacobian(R, t):
+        """Residuals and their derivative by (δ, δt) for the update R ← exp(δ) R, t ← t + δt:
+        analytic where the cameras give d pixel / d point (one projection per view), else by
+        finite differences."""
+        if not analytic:
+            r = residuals(R, t)
+            J = np.empty((len(r), 6))
+            for k in range(6):
+                d = np.zeros(6)
+                d[k] = 1e-6
+                J[:, k] = (residuals(_rodrigues(d[:3]) @ R, t + d[3:]) - r) / 1e-6
+            return r, J
+        RX = model @ R.T
+        X = RX + t
+        dX = np.zeros((len(model), 3, 6))                  # d point / d (δ, δt)
+        dX[:, :, :3] = -_skew_rows(RX)
+        dX[:, :, 3:] = np.eye(3)
+        rs, Js = [], []
+        for p, uv in views:
+            px, dpx = p.project_jac(X)                     # (N, 2), (N, 2, 3)
+            rs.append((px - uv).ravel())
+            Js.append((dpx @ dX).reshape(-1, 6))
+        return np.concatenate(rs), np.concatenate(Js)
+
+    r, J = residuals_and_jacobian(R, t)
     n_views = len(views)
     for _ in range(iterations):
         per_pt = np.linalg.norm(r.reshape(n_views, -1, 2), axis=2)          # (views, N)
         c = 2.385 * max(1.4826 * float(np.median(per_pt)), 0.3)
         w = (w0[None, :] / (1.0 + (per_pt / c) ** 2)).repeat(2, axis=1).ravel()
-        J = np.empty((len(r), 6))
-        eps = 1e-6
-        for k in range(6):
-            d = np.zeros(6)
-            d[k] = eps
-            J[:, k] = (residuals(_rodrigues(d[:3]) @ R, t + d[3:]) - r) / eps
         sw = np.sqrt(w)
         step, *_ = np.linalg.lstsq(J * sw[:, None], -r * sw, rcond=None)
         R, t = _rodrigues(step[:3]) @ R, t + step[3:]
-        r = residuals(R, t)
+        r, J = residuals_and_jacobian(R, t)
         if np.linalg.norm(step) < 1e-7:          # rad and cm: far below the noise
             break
     res = np.linalg.norm(r.reshape(n_views, -1, 2), axis=2)

@@ -268,9 +268,9 @@ class StereoPipeline:
         c = self.calib
         views = []
         if rl.ok:
-            views.append((lambda X: triangulation.project(X, c.K1, c.D1), rl.xy))
+            views.append((triangulation.Camera(c.K1, c.D1), rl.xy))
         if rr.ok:
-            views.append((lambda X: triangulation.project(X, c.K2, c.D2, c.R, c.T), rr.xy))
+            views.append((triangulation.Camera(c.K2, c.D2, c.R, c.T), rr.xy))
         return views
 
     def _hold(self, res: FrameResult, t: float) -> FrameResult:

@@ -119,6 +119,30 @@ def project(points: np.ndarray, K: np.ndarray, D: np.ndarray, R: np.ndarray | No
     return out.reshape(-1, 2)
 
 
+class Camera:
+    """One calibrated camera at (R, T) from the left camera's frame (the left camera: R = I,
+    T = 0). Calling it projects like :func:`project`; :meth:`project_jac` also gives each
+    pixel's derivative by its 3D point, for Gauss–Newton fits (head pose)."""
+
+    def __init__(self, K: np.ndarray, D: np.ndarray, R: np.ndarray | None = None, T: np.ndarray | None = None):
+        self.K, self.D = np.asarray(K, float), np.asarray(D, float)
+        self.R = np.eye(3) if R is None else np.asarray(R, float)
+        self.rvec = cv2.Rodrigues(self.R)[0]
+        self.tvec = np.zeros(3) if T is None else np.asarray(T, float).reshape(3)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        return self.project_jac(points)[0]
+
+    def project_jac(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels ``(N, 2)`` of left-frame points ``(N, 3)`` and ``d pixel / d point``
+        ``(N, 2, 3)`` (distortion included)."""
+        pts = np.ascontiguousarray(points, np.float64).reshape(-1, 1, 3)
+        px, jac = cv2.projectPoints(pts, self.rvec, self.tvec, self.K, self.D)
+        # columns 3:6 are d pixel / d tvec = d pixel / d (camera-frame point); chain through R
+        d_cam = jac[:, 3:6].reshape(-1, 2, 3)
+        return px.reshape(-1, 2), d_cam @ self.R
+
+
 def _skew(t: np.ndarray) -> np.ndarray:
     return np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]], float)
 

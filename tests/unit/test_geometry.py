@@ -276,3 +276,33 @@ def test_pipeline_scales_the_calibration_to_resized_frames_and_refuses_another_a
         assert not r.ok and "calibrate at this size" in r.reason and p.calib is c
     finally:
         p.close()
+
+
+def test_camera_jacobian_matches_finite_differences():
+    from ez3d.shared.calibfile import ideal_rig
+    calib = ideal_rig(distortion=(-0.2, 0.05, 0.001, -0.001, 0.0), toe_in_deg=3.0)
+    cam = tri.Camera(calib.K2, calib.D2, calib.R, calib.T)
+    X = face_points(10)
+    px, J = cam.project_jac(X)
+    np.testing.assert_allclose(px, tri.project(X, calib.K2, calib.D2, calib.R, calib.T), atol=1e-9)
+    for k in range(3):
+        d = np.zeros(3)
+        d[k] = 1e-5
+        num = (cam(X + d) - cam(X - d)) / 2e-5
+        np.testing.assert_allclose(J[:, :, k], num, rtol=1e-4, atol=1e-6)
+
+
+def test_analytic_and_numeric_pose_refinement_agree():
+    from ez3d.shared.calibfile import ideal_rig
+    calib = ideal_rig(distortion=(-0.1, 0.02, 0, 0, 0))
+    rng = np.random.default_rng(5)
+    model = rng.normal(size=(60, 3)) * 4
+    R = headpose.matrix_from_quaternion([0.05, 0.1, -0.03, 0.99])
+    t = np.array([9.0, -1.0, 60.0])
+    cams = [tri.Camera(calib.K1, calib.D1), tri.Camera(calib.K2, calib.D2, calib.R, calib.T)]
+    uvs = [c(model @ R.T + t) + rng.normal(0, 0.5, (60, 2)) for c in cams]
+    start = headpose.Pose(headpose.matrix_from_quaternion([0.07, 0.08, -0.02, 0.99]), t + [0.5, -0.3, 1.5])
+    a = headpose.refine_stereo(start, model, list(zip(cams, uvs)))
+    n = headpose.refine_stereo(start, model, [(lambda X, c=c: c(X), uv) for c, uv in zip(cams, uvs)])
+    assert headpose.angle_deg(a.R, n.R) < 1e-4 and np.abs(a.t - n.t).max() < 1e-4
+    assert headpose.angle_deg(a.R, R) < 0.5
