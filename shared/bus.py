@@ -17,7 +17,7 @@ import zmq
 
 from . import topics as T
 from .metrics import Counters
-from .protocol import Message, ProtocolError, decode, encode
+from .protocol import MAX_BUFFER_BYTES, Message, ProtocolError, decode, encode
 
 log = logging.getLogger(__name__)
 
@@ -97,16 +97,22 @@ class Subscriber:
 
     Malformed messages, unknown schema versions and wrong topics are counted under
     ``dropped.<reason>`` and logged once per reason; they never raise out of a receive call.
+    With ``exact`` a message whose topic is not one of ``topics`` itself (a ZeroMQ filter is only
+    a prefix: ``frame.stereo`` lets ``frame.stereoX`` through) is ``dropped.wrong_topic``.
     Sequence gaps (per ``src`` and topic) are counted under ``gaps``; messages read but replaced
-    by a newer one in :meth:`recv_latest` under ``superseded``.
+    by a newer one in :meth:`recv_latest` under ``superseded``. A single frame larger than
+    ``max_message`` bytes never reaches memory: libzmq drops the connection (and reconnects).
     """
 
     def __init__(self, endpoint: str, topics: Iterable[str] = ("",), *, hwm: int = 2,
-                 bind: bool = False, curve: dict | None = None, ctx: zmq.Context | None = None):
+                 bind: bool = False, curve: dict | None = None, ctx: zmq.Context | None = None,
+                 exact: bool = False, max_message: int = MAX_BUFFER_BYTES + (1 << 20)):
         self.endpoint = endpoint
         self._sock = (ctx or context()).socket(zmq.SUB)
         self._sock.setsockopt(zmq.RCVHWM, hwm)
         self._sock.setsockopt(zmq.LINGER, 0)
+        self._sock.setsockopt(zmq.MAXMSGSIZE, max_message)
+        self._exact = exact
         apply_curve(self._sock, curve, server=bind)
         self._topics = tuple(topics)
         for t in self._topics:
@@ -122,6 +128,8 @@ class Subscriber:
         self.last_seen = time.monotonic()
         try:
             msg = decode(frames)
+            if self._exact and msg.topic not in self._topics:
+                raise ProtocolError("wrong_topic", msg.topic[:40])
         except ProtocolError as e:
             self.counters.inc(f"dropped.{e.reason}")
             if e.reason not in self._logged:

@@ -105,3 +105,21 @@ def for_settings(settings, name: str) -> Curve | None:
     if not getattr(settings, "curve_dir", None):
         return None
     return Curve.load(settings.curve_dir, name)
+
+
+def server_options(settings, name: str, ctx: zmq.Context | None = None) -> dict | None:
+    """CURVE options for the server sockets (PUB, ROUTER) of service ``name``, with the
+    authenticator started (so call it before binding); None without ``curve_dir``.
+    Raises :class:`KeysError` when the keys are missing."""
+    c = for_settings(settings, name)
+    if c is None:
+        return None
+    authenticate(c, ctx)
+    return c.as_server()
+
+
+def client_options(settings, name: str, server: str) -> dict | None:
+    """CURVE options for a client socket of service ``name`` connecting to ``server``; None
+    without ``curve_dir``. Raises :class:`KeysError` when a key is missing."""
+    c = for_settings(settings, name)
+    return c.as_client(server) if c is not None else None

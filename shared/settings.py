@@ -40,6 +40,8 @@ class Common(BaseSettings):
     token: SecretStr | None = Field(None, description="operator token for mutating REST routes")
     data_dir: Path = Field(Path(".ez3d"), description="calibrations, performer profiles, takes")
     curve_dir: Path | None = Field(None, description="ZeroMQ CURVE key folder (ez3d keys); off when unset")
+    origins: list[str] = Field(default_factory=list,
+                               description="origins allowed cross-origin access to the HTTP APIs (CORS); none by default")
     log_level: str = Field("INFO", description="logging level")
 
     # -- endpoints, derived (one place for each fact) --
@@ -98,7 +100,7 @@ class CaptureSettings(Common):
     performer_rig: str = Field("thesis", description="performer cameras: thesis, ideal (+ :key=value,...) or a calibration file")
     performer_effects: str = Field("", description="performer camera faults, e.g. noise=2,blur=0.6,exposure=0.15,drop=0.02")
     calib: Path | None = Field(None, description="stereo calibration of the cameras (source=cameras/files)")
-
+    fault_injection: bool = Field(False, description="answer {op: fault} on the clock port (tests, ez3d bench soak)")
 
     @property
     def wire_encoding(self) -> str:
@@ -124,8 +126,8 @@ class SolverSettings(Common):
 
 class WebSettings(Common):
     section: ClassVar[str] = "web"
-    origins: list[str] = Field(default_factory=list, description="extra CORS origins allowed")
     max_clients: int = Field(1000, ge=1, description="audience sockets accepted at once")
+    max_upload_mb: float = Field(256.0, gt=0, le=4096, description="largest avatar upload accepted (MiB)")
 
 
 class DesktopSettings(Common):

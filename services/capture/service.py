@@ -5,32 +5,46 @@ ones: ``frame`` (source frame index), ``missing`` (sides that failed this time),
 (hash of the rig calibration when the source knows it) and, on the first frames and every
 ``CALIB_EVERY`` frames after, ``calib`` (the calibration itself, in the calibration file format),
 so a solver that starts late learns the rig without a side channel. A side that failed is
-published as an empty placeholder buffer and listed in ``missing``. A synthetic source adds
+published as an empty placeholder buffer and listed in ``missing``; ``faults`` says why for each
+side left out (``missing``: no image, ``late``: the camera's previous image again, ``stalled``: no
+fresh image for half a second or more; see :mod:`.health`). The status (``status.capture``
+and ``op: status`` on the clock port) has each camera's state and counters under ``cameras``
+and the sides not ``ok`` under ``degraded``. A synthetic source adds
 ``truth`` (its ground truth of the pair: non-zero weights, head pose, 68 3D landmarks in cm,
 distance, script segment; see :func:`ez3d.capture.performer.truth.compact`).
+
+With ``curve_dir`` set (``EZ3D_CURVE_DIR``) the PUB and the clock ROUTER are CURVE servers that
+admit only clients whose public key is in ``DIR/public/`` (:mod:`ez3d.shared.keys`).
+
+With ``fault_injection`` on (off by default; for ``ez3d bench soak``) the clock port also answers
+``{"op": "fault", "stall": "left" | "right", "seconds": s}``: that camera delivers nothing for
+``s`` seconds, as if its cable were pulled.
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import logging
+import os
 import signal
 import threading
 import time
 
 import numpy as np
 
-from ez3d.shared import calibfile, topics as T
+from ez3d.shared import calibfile, keys, topics as T
 from ez3d.shared.bus import Publisher, Responder
 from ez3d.shared.codec import encode_image
 from ez3d.shared.protocol import array_part
 from ez3d.shared.settings import CaptureSettings
 
+from .health import SIDES, CameraHealth
 from .sources import CameraSource, FileSource, PhotoSource, Source, SourceError
 
 log = logging.getLogger("ez3d.capture")
 CALIB_EVERY = 30
 STATUS_EVERY_S = 1.0
+MAX_INJECTED_STALL_S = 60.0
 
 
 def open_source(s: CaptureSettings) -> Source:
@@ -76,17 +90,34 @@ class CaptureService:
         self.stop_event = threading.Event()
         self.calib_id, self.calib = _calib_payload(source)
         self.published = 0
-        self.late = 0
+        self.late = 0                  # pairs the loop could not take on time (fell behind)
+        self.health = CameraHealth()
+        self._stalled_until = {s: 0.0 for s in SIDES}     # injected stalls (fault_injection)
+
+    def inject_stall(self, side: str, seconds: float) -> dict:
+        """Make ``side`` deliver nothing for ``seconds`` (the ``fault`` op; tests and the soak)."""
+        if side not in SIDES:
+            raise ValueError(f"stall must be left or right, not {side!r}")
+        if not isinstance(seconds, (int, float)) or not 0 < seconds <= MAX_INJECTED_STALL_S:
+            raise ValueError(f"seconds must be in (0, {MAX_INJECTED_STALL_S:g}]")
+        self._stalled_until[side] = time.monotonic() + float(seconds)
+        log.warning("fault injected: the %s camera stalls for %.1f s", side, seconds)
+        return {"stalled": side, "seconds": float(seconds)}
 
     def publish(self, frame) -> None:
+        now = time.monotonic()
+        imgs = [None if now < self._stalled_until[s] else img for s, img in zip(SIDES, (frame.left, frame.right))]
+        left, right, faults = self.health.check(imgs[0], imgs[1], now)
         parts, missing = [], []
-        for side, img in (("left", frame.left), ("right", frame.right)):
+        for side, img in (("left", left), ("right", right)):
             if img is None:
                 missing.append(side)
                 parts.append(array_part(side, np.zeros((0,), np.uint8)))
             else:
                 parts.append(encode_image(side, img, self.s.wire_encoding, self.s.jpeg_quality))
         header = {"t_capture": frame.t_capture, "frame": frame.index, "missing": missing}
+        if faults:
+            header["faults"] = faults
         if "truth" in frame.meta:
             header["truth"] = frame.meta["truth"]
         if self.calib_id:
@@ -126,7 +157,9 @@ class CaptureService:
                 self.pub.publish(T.status("capture"), {"t_capture": now, **self.status()})
 
     def status(self) -> dict:
-        return {"service": "capture", "published": self.published, "late": self.late, **self.source.status()}
+        now = time.monotonic()
+        return {"service": "capture", "pid": os.getpid(), "published": self.published, "late": self.late,
+                "cameras": self.health.describe(now), "degraded": self.health.degraded(), **self.source.status()}
 
     def stop(self, *_):
         self.stop_event.set()
@@ -134,22 +167,31 @@ class CaptureService:
 
 def main(settings: CaptureSettings) -> int:
     try:
+        curve = keys.server_options(settings, "capture")      # the authenticator runs before any bind
+    except keys.KeysError as e:
+        log.error("%s", e)
+        return 2
+    try:
         source = open_source(settings)
     except (SourceError, ValueError) as e:
         log.error("%s", e)
         return 2
-    pub = Publisher(settings.frames_bind, "capture")
+    pub = Publisher(settings.frames_bind, "capture", curve=curve)
     svc = CaptureService(settings, source, pub)
     # the capture host's clock (t_capture is its time.monotonic()) and status, for renderers on
     # other hosts (clock offset) and health checks (`ez3d ping capture`)
-    clock = Responder(settings.clock_bind, {"status": lambda req: svc.status()})
+    ops = {"status": lambda req: svc.status()}
+    if settings.fault_injection:
+        ops["fault"] = lambda req: svc.inject_stall(req.get("stall"), req.get("seconds", 5.0))
+    clock = Responder(settings.clock_bind, ops, curve=curve)
     try:
         clock.start()
     except Exception as e:
         log.warning("clock/status port %s unavailable: %s", settings.clock_bind, e)
     signal.signal(signal.SIGTERM, svc.stop)
     signal.signal(signal.SIGINT, svc.stop)
-    log.info("capture: %s source at %.0f fps on %s", source.name, settings.fps, settings.frames_bind)
+    log.info("capture: %s source at %.0f fps on %s%s", source.name, settings.fps, settings.frames_bind,
+             " (CURVE)" if curve else "")
     try:
         svc.run()
     finally:

@@ -23,9 +23,9 @@ def run(args) -> int:
     host = lambda h: "127.0.0.1" if h in ("0.0.0.0", "::") else h
     try:
         if args.service == "capture":
-            from ez3d.shared import bus
+            from ez3d.shared import bus, keys
             reply = bus.request(f"tcp://{host(s.capture_host)}:{s.clock_port}", "status",
-                                timeout_ms=int(args.timeout * 1000))
+                                timeout_ms=int(args.timeout * 1000), curve=keys.client_options(s, "tools", "capture"))
             if not reply or "error" in reply:
                 print(json.dumps({"service": "capture", "up": False}))
                 return 1
@@ -34,7 +34,7 @@ def run(args) -> int:
             h = host(s.solver_host) if args.service == "solver" else "127.0.0.1"
             with urllib.request.urlopen(f"http://{h}:{port}/api/status", timeout=args.timeout) as r:
                 reply = json.loads(r.read())
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, RuntimeError) as e:      # KeysError is a RuntimeError
         print(json.dumps({"service": args.service, "up": False, "error": str(e)[:200]}))
         return 1
     print(json.dumps({"up": True, **reply})[:2000])

@@ -35,6 +35,10 @@ def check_name(name: Any) -> str:
     return name
 
 
+def _not_json(name: str):
+    raise ValueError(f"{name} is not JSON")
+
+
 def _now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%S%z")
 
@@ -103,10 +107,15 @@ class ProfileStore:
         if len(data) > MAX_BYTES:
             raise ProfileError(f"{p}: too large")
         try:
-            doc = json.loads(data)
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            doc = json.loads(data, parse_constant=_not_json)
+        except (ValueError, UnicodeDecodeError) as e:
             raise ProfileError(f"{p}: not JSON ({e})") from None
-        out = validate(doc, name)
+        if isinstance(doc, dict) and doc.get("version", VERSION) != VERSION:
+            raise ProfileError(f"{p}: profile version {doc.get('version')!r}, this build reads version {VERSION}")
+        try:
+            out = validate(doc, name)
+        except ProfileError as e:
+            raise ProfileError(f"{p}: {e}") from None
         out["created"], out["updated"] = doc.get("created", out["created"]), doc.get("updated", out["updated"])
         return out
 

@@ -7,7 +7,9 @@ Same topics and fields as the live solver (:mod:`ez3d.solver.service`): ``blends
 ``hb.solver``; every header also carries ``replay: true`` and ``take``. ``t_capture`` is the
 replay's own clock (``time.monotonic()`` when the frame goes out), so receivers' age checks work;
 ``frame`` counts up from 0 over loops. The snapshot side channel (:5552) answers as the solver's
-does, so a renderer that joins late starts from the current frame.
+does, so a renderer that joins late starts from the current frame. With ``curve_dir`` set it
+stands in for the solver on the bus with the solver's CURVE keys (renderers check the server's
+key against the solver's public key).
 """
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ez3d.shared import topics as T
+from ez3d.shared import keys, topics as T
 from ez3d.shared.bus import Publisher, Responder
 from ez3d.shared.names import ARKIT_52
 from ez3d.shared.protocol import array_part
@@ -126,12 +128,17 @@ def main(take: Take, name: str, settings, speed: float = 1.0, loop: bool = False
     import signal
 
     try:
-        pub = Publisher(settings.solver_bind, "solver")
+        curve = keys.server_options(settings, "solver")
+    except keys.KeysError as e:
+        log.error("%s", e)
+        return 2
+    try:
+        pub = Publisher(settings.solver_bind, "solver", curve=curve)
     except Exception as e:                      # zmq.ZMQError: the port is taken
         log.error("cannot publish on %s (%s): is the solver running? stop it, or pass --solver-port", settings.solver_bind, e)
         return 2
     player = Replayer(take, pub, speed, loop, name)
-    resp = Responder(settings.snapshot_bind, {"snapshot": lambda req: player.snapshot()})
+    resp = Responder(settings.snapshot_bind, {"snapshot": lambda req: player.snapshot()}, curve=curve)
     try:
         resp.start()
     except Exception as e:

@@ -19,6 +19,17 @@ The snapshot (ROUTER :5552, ``op: snapshot``; zguide Clone pattern) answers ``na
 ``weights``, ``head``, ``frame``, ``seq`` (of the last ``blendshapes`` message: discard updates
 up to it), ``t_capture``, ``ok``, ``calibration`` (the rig), ``expression`` (profile, source).
 
+With ``curve_dir`` set (``EZ3D_CURVE_DIR``) the PUB and the snapshot ROUTER are CURVE servers
+that admit only clients whose public key is in ``DIR/public/``, and the frames SUB is a CURVE
+client of the capture (:mod:`ez3d.shared.keys`).
+
+What arrives is checked before use and counted, never raised: bus messages that do not decode
+(``bus.dropped.<reason>``: truncated, oversized, bad_header, unknown_version, buffer_count,
+buffer_size, wrong_topic, ...), images that do not decode (``dropped.corrupt_image.<side>``),
+sequence gaps (``drops.gaps``), frames older than ``max_age_ms`` (``drops.stale``). A side the
+capture left out is counted under ``input.missing.<side>``; ``input`` in the status says what
+the last frame lacked and why (the capture's ``faults``).
+
 State the operator changes over REST (filters, solver modes, expression calibration, performer
 profiles, takes) lives here; every change takes the pipeline's lock, so it lands between frames.
 """
@@ -34,7 +45,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ez3d.shared import calibfile, topics as T
+from ez3d.shared import calibfile, keys, topics as T
 from ez3d.shared.bus import Publisher, Responder, Subscriber
 from ez3d.shared.calibfile import CalibrationError, StereoCalibration
 from ez3d.shared.codec import decode_image
@@ -90,6 +101,7 @@ class SolverService:
         self._lock = threading.RLock()
         self._sub: Subscriber | None = None
         self._last_preview = 0.0
+        self.last_input: dict[str, Any] = {"missing": [], "faults": {}}
         if settings.calib:
             self.load_calibration(calibfile.load(settings.calib), f"file {settings.calib}")
         self._restore_profile()
@@ -355,12 +367,22 @@ class SolverService:
                                     "size": size, "landmarks": lms, "ok": res.ok, "mono": res.mono,
                                     "quality": [round(q, 2) for q in res.quality]}, parts)
 
+    def _note_input(self, header: dict) -> None:
+        missing = header.get("missing") or []
+        faults = header.get("faults") or {}
+        missing = [m for m in missing if m in ("left", "right")] if isinstance(missing, list) else []
+        faults = {k: str(v)[:20] for k, v in faults.items() if k in ("left", "right")} if isinstance(faults, dict) else {}
+        for side in missing:
+            self.counters.inc(f"input.missing.{side}")
+        self.last_input = {"missing": missing, "faults": faults}
+
     def step(self, pub: Publisher, msg) -> FrameResult | None:
         """Solve and publish one frame message."""
         now = time.monotonic()
         if (now - msg.t_capture) * 1000 > self.s.max_age_ms:
             self.counters.inc("stale")
             return None
+        self._note_input(msg.header)
         self._adopt_capture_calibration(msg.header)
         self._cached_capture_calibration(msg.header)
         if self.calib is None and msg.header.get("calib_id") and self.counters.get("waiting_for_calibration") < 60:
@@ -418,9 +440,17 @@ class SolverService:
             self.ready.set()
             return
         self._trackers = (left_tr, right_tr)
-        sub = Subscriber(s.frames_connect, [T.FRAME_STEREO], hwm=2)
-        pub = Publisher(s.solver_bind, "solver")
-        resp = Responder(s.snapshot_bind, {"snapshot": lambda req: self.snapshot()})
+        try:
+            server = keys.server_options(s, "solver")      # the authenticator runs before any bind
+            client = keys.client_options(s, "solver", "capture")
+        except keys.KeysError as e:
+            self.error = f"keys: {e}"
+            log.error("%s", e)
+            self.ready.set()
+            return
+        sub = Subscriber(s.frames_connect, [T.FRAME_STEREO], hwm=2, curve=client, exact=True)
+        pub = Publisher(s.solver_bind, "solver", curve=server)
+        resp = Responder(s.snapshot_bind, {"snapshot": lambda req: self.snapshot()}, curve=server)
         try:
             resp.start()
         except Exception as e:
@@ -494,6 +524,8 @@ class SolverService:
                       + sum(v for k, v in counters.items() if k.startswith("dropped."))},
             "counters": {**counters, **{f"bus.{k}": v for k, v in sub.items()}},
             "frames_peer_alive": bool(self._sub and self._sub.peer_alive(now)),
+            "input": {**self.last_input, "missing_frames": {side: counters.get(f"input.missing.{side}", 0)
+                                                            for side in ("left", "right")}},
             "tracking": {"ok": bool(r and r.ok), "mono": bool(r and r.mono), "reason": r.reason if r else "no frame yet",
                          "quality": list(r.quality) if r else [0.0, 0.0],
                          "views": list(r.views) if r else [],
@@ -521,10 +553,16 @@ def main(settings: SolverSettings) -> int:
 
     from .api import create_app
 
+    try:                                      # a show across machines without its keys cannot start
+        keys.client_options(settings, "solver", "capture")
+    except keys.KeysError as e:
+        log.error("%s", e)
+        return 2
     svc = SolverService(settings)
     app = create_app(svc, settings)
+    # no access log: URLs may carry the operator token (?token=), and it is never logged
     config = uvicorn.Config(app, host=settings.bind, port=settings.rest_port, log_level="warning",
-                            lifespan="on", ws="none")
+                            lifespan="on", ws="none", access_log=False)
     server = uvicorn.Server(config)
     log.info("solver: frames from %s, results on %s, REST http://%s:%d", settings.frames_connect,
              settings.solver_bind, settings.bind, settings.rest_port)

@@ -172,23 +172,40 @@ def iter_records(path: str | Path) -> Iterator[dict[str, Any] | None]:
     with open(path, encoding="utf-8", errors="replace") as f:
         for line in f:
             try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
+                rec = json.loads(line, parse_constant=_not_json)     # NaN/Infinity are not JSON
+            except ValueError:
                 yield None
                 continue
             yield rec if isinstance(rec, dict) else None
 
 
+def _not_json(name: str):
+    raise ValueError(f"{name} is not JSON")
+
+
+def _is_frame(rec: dict) -> bool:
+    return (rec.get("type") == "frame" and isinstance(rec.get("weights"), list)
+            and isinstance(rec.get("t"), (int, float)) and not isinstance(rec.get("t"), bool))
+
+
+def _check_header(header: dict, path) -> dict:
+    v = header.get("version", VERSION)
+    if v != VERSION:
+        raise TakeError(f"{path}: take version {v!r}, this build reads version {VERSION}")
+    return header
+
+
 def read(path: str | Path) -> Take:
-    """Read a take; lines that do not parse (a torn last line after a crash) are counted and
-    skipped. TakeError when the file has no take header."""
+    """Read a take; lines that do not parse (a torn last line after a crash) or are not a
+    well-formed record are counted and skipped. TakeError when the file has no take header or
+    one of another version."""
     p = Path(path)
     header, frames, end, bad = None, [], None, 0
     for rec in iter_records(p):
         kind = rec.get("type") if rec is not None else None
         if kind == "take" and header is None:
-            header = rec
-        elif kind == "frame" and isinstance(rec.get("weights"), list):
+            header = _check_header(rec, p)
+        elif kind == "frame" and _is_frame(rec):
             frames.append(rec)
         elif kind == "end":
             end = rec
@@ -211,7 +228,8 @@ def csv_stream(path: str | Path, landmarks: bool = False, rows_per_chunk: int = 
     header = next((r for r in recs if r is not None and r.get("type") == "take"), None)
     if header is None:
         raise TakeError(f"{path}: not a take (no header line)")
-    frames = (r for r in recs if r is not None and r.get("type") == "frame" and isinstance(r.get("weights"), list))
+    _check_header(header, path)
+    frames = (r for r in recs if r is not None and _is_frame(r))
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     for i, row in enumerate(_csv_rows(list(header.get("names") or ARKIT_52), frames, landmarks)):

@@ -25,6 +25,7 @@ from ..renderer_bus import BusSolver, stop_process
 
 pytestmark = pytest.mark.integration
 TOKEN = "test-token-123"
+SHOW_ORIGIN = "http://show.example:8080"
 
 
 class Echo(BaseHTTPRequestHandler):
@@ -57,7 +58,8 @@ def web(tmp_path_factory):
     rest = ThreadingHTTPServer(("127.0.0.1", ports["rest_port"]), Echo)
     threading.Thread(target=rest.serve_forever, daemon=True).start()
     env = {**os.environ, **{f"EZ3D_{k.upper()}": str(v) for k, v in ports.items()},
-           "EZ3D_TOKEN": TOKEN, "EZ3D_DATA_DIR": str(tmp / "data")}
+           "EZ3D_TOKEN": TOKEN, "EZ3D_DATA_DIR": str(tmp / "data"), "EZ3D_ORIGINS": json.dumps([SHOW_ORIGIN]),
+           "EZ3D_MAX_UPLOAD_MB": "2", "EZ3D_LOG_LEVEL": "DEBUG"}
     log = open(tmp / "web.log", "w")
     proc = subprocess.Popen(ez3d_cmd("web"), env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:
@@ -269,3 +271,193 @@ def test_status_counts_frames_and_the_pages_are_served(web):
     for path in ("/", "/operator", "/vendor/three/build/three.module.js", "/static/audience.js", "/favicon.ico"):
         code, body, _ = request(web["base"] + path)
         assert code == 200 and body, path
+
+
+# -- bad input and security at the web server -------------------------------------------------------
+def raw_ws(port, path="/ws"):
+    """A WebSocket handshake on a plain socket, for frames no client library would send."""
+    s = socket.create_connection(("127.0.0.1", port), timeout=5)
+    key = base64.b64encode(os.urandom(16)).decode()
+    s.sendall((f"GET {path} HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+               f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
+    assert b"101" in s.recv(200)
+    return s
+
+
+def ws_frame(opcode, payload, fin=True):
+    mask = os.urandom(4)
+    n = len(payload)
+    head = bytes([(0x80 if fin else 0) | opcode])
+    head += bytes([0x80 | n]) if n < 126 else (bytes([0x80 | 126]) + n.to_bytes(2, "big") if n < 65536
+                                               else bytes([0x80 | 127]) + n.to_bytes(8, "big"))
+    return head + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
+
+
+def close_code(s, seconds=5.0):
+    """The close code the server sends on raw socket ``s`` (None if it never closes)."""
+    s.settimeout(seconds)
+    buf = b""
+    try:
+        while True:
+            chunk = s.recv(65536)
+            if not chunk:
+                break
+            buf += chunk
+            i = buf.find(b"\x88")               # a close frame from the server (unmasked)
+            while i >= 0:
+                if i + 4 <= len(buf) and buf[i + 1] & 0x7F >= 2:
+                    return int.from_bytes(buf[i + 2:i + 4], "big")
+                i = buf.find(b"\x88", i + 1)
+    except OSError:
+        pass
+    return None
+
+
+def test_audience_floods_huge_frames_and_garbage_never_hurt_the_others(web):
+    import websockets
+    bus = web["bus"]
+    if bus._thread is None:
+        bus.start()
+    bus.pause(False)
+    pid = http_json(web["base"] + "/api/status")["pid"]
+
+    async def flood():
+        async with websockets.connect(web["ws"] + "/ws", max_size=2 ** 24) as ws:
+            for i in range(3000):
+                await ws.send(f"flood {i}" if i % 2 else b"\x00\xff" * 50)
+            await ws.send("still here")
+            return json.loads(await asyncio.wait_for(ws.recv(), 5))["type"]
+
+    async def huge():
+        async with websockets.connect(web["ws"] + "/ws", max_size=2 ** 24) as ws:
+            await ws.send("x" * (1 << 20))
+            try:
+                while True:
+                    await asyncio.wait_for(ws.recv(), 5)
+            except websockets.exceptions.ConnectionClosed as e:
+                return e.rcvd.code if e.rcvd else None
+
+    async def watcher(seconds):
+        sent0, n = bus.sent, 0
+        async with websockets.connect(web["ws"] + "/ws") as ws:
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                try:
+                    await asyncio.wait_for(ws.recv(), 1)
+                    n += 1
+                except asyncio.TimeoutError:
+                    pass
+        return n, bus.sent - sent0
+
+    async def main():
+        w = asyncio.create_task(watcher(4.0))
+        await asyncio.sleep(0.3)
+        results = await asyncio.gather(flood(), huge(), asyncio.to_thread(raw_abuse), return_exceptions=True)
+        return results, await w
+
+    def raw_abuse():
+        codes = {}
+        s = raw_ws(web["web_port"])
+        s.sendall(ws_frame(0x1, b"\xff\xfe not utf-8"))          # a text frame that is not UTF-8
+        codes["bad utf-8"] = close_code(s)
+        s.close()
+        s = raw_ws(web["web_port"])
+        s.sendall(ws_frame(0x2, b"\x00", fin=False) + ws_frame(0x0, b"\x01" * 70000))   # fragments past the limit
+        codes["fragments"] = close_code(s)
+        s.close()
+        s = raw_ws(web["web_port"])
+        s.sendall(os.urandom(4096))                              # not WebSocket framing at all
+        codes["noise"] = close_code(s)
+        s.close()
+        return codes
+
+    (flooded, huge_code, raw_codes), (got, published) = asyncio.run(main())
+    assert flooded == "blendshapes"                 # a flooding client is read and ignored …
+    assert huge_code == 1009                        # … one past the size limit is closed
+    assert raw_codes["bad utf-8"] == 1007 and raw_codes["fragments"] == 1009, raw_codes
+    assert got >= 0.8 * published, f"the watching client got {got} of {published} frames"
+    st = http_json(web["base"] + "/api/status")
+    assert st["pid"] == pid and web["proc"].poll() is None
+    wait_for(lambda: http_json(web["base"] + "/api/status")["clients"] == 0, 10, 0.2, "the abusers' sockets to go")
+
+
+def test_cors_admits_only_the_configured_origin(web):
+    def preflight(origin):
+        return request(web["base"] + "/api/avatars/current", "OPTIONS",
+                       headers={"Origin": origin, "Access-Control-Request-Method": "PUT",
+                                "Access-Control-Request-Headers": "authorization, content-type"})
+    code, _, h = preflight("http://evil.example")
+    assert code == 400 and "access-control-allow-origin" not in {k.lower() for k in h}
+    code, _, h = preflight(SHOW_ORIGIN)
+    h = {k.lower(): v for k, v in h.items()}
+    assert code == 200 and h["access-control-allow-origin"] == SHOW_ORIGIN
+    assert "authorization" in h["access-control-allow-headers"].lower()
+    for origin, allowed in (("http://evil.example", False), (SHOW_ORIGIN, True)):
+        code, _, h = request(web["base"] + "/api/status", headers={"Origin": origin})
+        h = {k.lower(): v for k, v in h.items()}
+        assert code == 200 and (h.get("access-control-allow-origin") == origin) == allowed
+
+
+def multipart(name, data, boundary="XyZ"):
+    return (f"--{boundary}\r\nContent-Disposition: form-data; name=\"file\"; filename=\"{name}\"\r\n"
+            f"Content-Type: application/octet-stream\r\n\r\n").encode() + data + f"\r\n--{boundary}--\r\n".encode()
+
+
+def test_uploads_over_the_limit_archive_bombs_and_traversal_are_refused(web):
+    import http.client
+    import struct
+    base = web["base"]
+    mp = {"Content-Type": "multipart/form-data; boundary=XyZ"}
+    # over the 2 MiB limit, declared (Content-Length) or streamed without a length (chunked):
+    # refused at once, or as it passes the limit
+    big = multipart("big.glb", b"\0" * (3 << 20))
+    for chunked in (False, True):
+        conn = http.client.HTTPConnection("127.0.0.1", web["web_port"], timeout=30)
+        conn.putrequest("POST", "/api/avatars")
+        length = {"Transfer-Encoding": "chunked"} if chunked else {"Content-Length": str(len(big))}
+        for k, v in {**mp, **length, "Authorization": f"Bearer {TOKEN}"}.items():
+            conn.putheader(k, v)
+        conn.endheaders()
+        try:
+            for i in range(0, len(big), 256 << 10):
+                part = big[i:i + (256 << 10)]
+                conn.send(f"{len(part):x}\r\n".encode() + part + b"\r\n" if chunked else part)
+            if chunked:
+                conn.send(b"0\r\n\r\n")
+        except OSError:
+            pass                                        # the server may close before it is all sent
+        r = conn.getresponse()
+        assert r.status == 413 and b"limit" in r.read(), chunked
+        conn.close()
+    # a zip that says it unpacks to 4 GiB (an archive bomb's signature) and one with '..' members
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("set/neutral.obj", "v 0 0 0\n" * 100)
+    data = bytearray(buf.getvalue())
+    struct.pack_into("<I", data, 22, 0xFFFFFFFE)
+    cd = bytes(data).index(b"PK\x01\x02")
+    struct.pack_into("<I", data, cd + 24, 0xFFFFFFFE)
+    code, body, _ = request(base + "/api/avatars", "POST", multipart("bomb.zip", bytes(data)), token=TOKEN, headers=mp)
+    assert code == 422 and b"unpacks to" in body
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        z.writestr("../../../evil.obj", "v 0 0 0\n")
+    code, body, _ = request(base + "/api/avatars", "POST", multipart("trav.zip", buf.getvalue()), token=TOKEN, headers=mp)
+    assert code == 422 and b"outside the archive" in body
+    assert not list(web["tmp"].rglob("evil.obj"))
+    # names in paths: the solver proxy stays under /api/
+    code, body, _ = request(base + "/api/solver/..%2F..%2Fopenapi.json", token=TOKEN)
+    assert code in (400, 404)
+    names = [a["name"] for a in http_json(base + "/api/avatars")["avatars"]]
+    assert not {"bomb", "trav", "big"} & set(names)
+    assert http_json(base + "/api/status")["service"] == "web"
+
+
+def test_the_token_never_reaches_the_log(web):
+    for url in (web["base"] + "/api/operator/check", web["base"] + f"/api/solver/status?token={TOKEN}"):
+        request(url, token=TOKEN)
+        request(url, token=TOKEN[::-1])
+    asyncio.run(collect(web["ws"] + f"/ws/operator?token={TOKEN}", 0.5))
+    text = (web["tmp"] / "web.log").read_text()
+    assert "DEBUG" in text or "INFO" in text          # the log was written, at the most verbose level
+    assert TOKEN not in text and TOKEN[::-1] not in text

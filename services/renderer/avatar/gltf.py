@@ -29,6 +29,9 @@ GLB_MAGIC = 0x46546C67
 CHUNK_JSON = 0x4E4F534A
 CHUNK_BIN = 0x004E4942
 MAX_GLB_BYTES = 512 * 1024 * 1024
+MAX_ELEMENTS = 4_000_000      # elements of one accessor (vertices, indices, sparse entries)
+MAX_TARGETS = 1024
+MAX_DELTA_VALUES = 200_000_000   # targets × vertices × 3 of the whole avatar (800 MB of float32)
 FLOAT, UINT32, UINT16, UINT8, INT16, INT8 = 5126, 5125, 5123, 5121, 5122, 5120
 _DTYPE = {FLOAT: np.float32, UINT32: np.uint32, UINT16: np.uint16, UINT8: np.uint8, INT16: np.int16, INT8: np.int8}
 _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
@@ -150,6 +153,8 @@ class _Doc:
         mapped to 0..1 or -1..1), indices as their integer type."""
         a = self.doc["accessors"][i]
         comp, n, count = a["componentType"], _NCOMP[a["type"]], a["count"]
+        if not isinstance(count, int) or not 0 <= count <= MAX_ELEMENTS:
+            raise ValueError(f"accessor {i} has {count!r} elements (at most {MAX_ELEMENTS})")
         if "bufferView" in a:
             arr = self._read(a["bufferView"], a.get("byteOffset", 0), comp, count, n)
         else:
@@ -158,6 +163,8 @@ class _Doc:
         if sp:
             arr = arr.copy()
             k = sp["count"]
+            if not isinstance(k, int) or not 0 <= k <= count:
+                raise ValueError(f"sparse accessor {i} has {k!r} entries for {count} elements")
             ix = sp["indices"]
             where = self._read(ix["bufferView"], ix.get("byteOffset", 0), ix["componentType"], k, 1)[:, 0]
             vals = self._read(sp["values"]["bufferView"], sp["values"].get("byteOffset", 0), comp, k, n)
@@ -216,7 +223,7 @@ def parse(data: bytes, where: str = "glb", folder: Path | None = None) -> _Doc:
         return _Doc(doc, buffers, where)
     except AvatarError:
         raise
-    except (KeyError, IndexError, ValueError, struct.error, TypeError, OSError) as e:
+    except (KeyError, IndexError, ValueError, struct.error, TypeError, AttributeError, OSError) as e:
         raise AvatarError(f"{where}: damaged glTF ({type(e).__name__}: {e})") from None
 
 
@@ -227,6 +234,15 @@ def read_gltf(path: str | Path) -> Avatar:
 
 
 read_glb = read_gltf
+
+
+def _target(d: _Doc, target: dict, attr: str, n_vertices: int, where: str, k: int) -> np.ndarray:
+    """One morph target's ``attr`` deltas, ``(n_vertices, 3)``; AvatarError when its count differs."""
+    from .loader import AvatarError
+    a = d.accessor(target[attr]).astype(np.float32)[:, :3]
+    if a.shape != (n_vertices, 3):
+        raise AvatarError(f"{where}: morph target {k} has {len(a)} {attr} values for {n_vertices} vertices")
+    return a
 
 
 def avatar_from_doc(d: _Doc, name: str, source: str) -> Avatar:
@@ -241,6 +257,8 @@ def avatar_from_doc(d: _Doc, name: str, source: str) -> Avatar:
         if not prims:
             raise AvatarError(f"{where}: the mesh has no triangle primitive with positions")
         n_targets = len(prims[0].get("targets", []))
+        if n_targets > MAX_TARGETS:
+            raise AvatarError(f"{where}: {n_targets} morph targets, more than {MAX_TARGETS}")
         if any(len(pr.get("targets", [])) != n_targets for pr in prims):
             raise AvatarError(f"{where}: the mesh's primitives have different numbers of morph targets")
         names = ((mesh.get("extras") or {}).get("targetNames")
@@ -264,21 +282,25 @@ def avatar_from_doc(d: _Doc, name: str, source: str) -> Avatar:
                 mat = (d.doc.get("materials") or [{}])[pr["material"]] if "material" in pr else {}
                 bc = (mat.get("pbrMetallicRoughness") or {}).get("baseColorFactor", [0.8, 0.8, 0.8, 1])
                 C = np.tile(np.array(bc[:3], np.float32), (len(V), 1))
+            if (base + len(V)) * max(n_targets, 1) * 3 > MAX_DELTA_VALUES:
+                raise AvatarError(f"{where}: {n_targets} morph targets of {base + len(V)} vertices is too large")
+            if len(C) != len(V):
+                raise AvatarError(f"{where}: {len(C)} colours for {len(V)} vertices")
             Vs.append(V)
             Fs.append(F.reshape(-1, 3) + base)
             Cs.append(C)
-            Ds.append(np.stack([d.accessor(t["POSITION"]).astype(np.float32)[:, :3] if "POSITION" in t
-                                else np.zeros_like(V) for t in pr.get("targets", [])]) if n_targets
+            Ds.append(np.stack([_target(d, t, "POSITION", len(V), where, k) if "POSITION" in t
+                                else np.zeros_like(V) for k, t in enumerate(pr.get("targets", []))]) if n_targets
                       else np.zeros((0, len(V), 3), np.float32))
             if have_nd:
-                NDs.append(np.stack([d.accessor(t["NORMAL"]).astype(np.float32)[:, :3] for t in pr["targets"]]))
+                NDs.append(np.stack([_target(d, t, "NORMAL", len(V), where, k) for k, t in enumerate(pr["targets"])]))
             base += len(V)
         V, F, C = np.concatenate(Vs), np.concatenate(Fs), np.concatenate(Cs)
         D = np.concatenate(Ds, axis=1)
         extras = ((d.doc.get("asset") or {}).get("extras") or {}).get("ez3d") or {}
     except AvatarError:
         raise
-    except (KeyError, IndexError, ValueError, TypeError) as e:
+    except (KeyError, IndexError, ValueError, TypeError, AttributeError) as e:
         raise AvatarError(f"{where}: damaged glTF ({type(e).__name__}: {e})") from None
     if not (np.all(np.isfinite(V)) and np.all(np.isfinite(D))):
         raise AvatarError(f"{where}: holds NaN or infinite coordinates")
@@ -287,7 +309,10 @@ def avatar_from_doc(d: _Doc, name: str, source: str) -> Avatar:
     meta = {"source": source}
     if "double_sided" in extras:
         meta["double_sided"] = bool(extras["double_sided"])
-    av = Avatar(name, V, F.astype(np.uint32), [str(n) for n in names], D, C, meta=meta)
+    try:
+        av = Avatar(name, V, F.astype(np.uint32), [str(n) for n in names], D, C, meta=meta)
+    except ValueError as e:
+        raise AvatarError(f"{where}: {e}") from None
     if have_nd:
         nd = np.concatenate(NDs, axis=1)
         if np.all(np.isfinite(nd)):

@@ -9,12 +9,17 @@ avatar: ``{"type": "avatar", "url", "name", "version"}``. Each frame is encoded 
 client; a slow client skips frames and never slows the others (:mod:`.hub`). The audience
 socket is read-only: what a client sends is read and thrown away.
 
-Routes of the operator console: :mod:`.operator`; avatars: :mod:`.avatars`.
+Routes of the operator console: :mod:`.operator`; avatars: :mod:`.avatars`. Before every route:
+a body limit (:data:`MAX_BODY`; avatar uploads ``max_upload_mb``, the solver proxy
+:data:`.operator.MAX_PROXY_BODY`; 413 above it, even for a streamed body) and CORS for the
+configured ``origins`` only (:mod:`ez3d.shared.httpguard`). Nothing is access-logged: URLs may
+carry the operator token.
 """
 from __future__ import annotations
 
 import asyncio
 import logging
+import os
 import socket
 import time
 from contextlib import asynccontextmanager
@@ -24,6 +29,7 @@ from fastapi import FastAPI, Request, WebSocket
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
+from ez3d.shared import httpguard, keys
 from ez3d.shared.settings import WebSettings
 
 from . import avatars as avatars_mod
@@ -38,6 +44,7 @@ NODE_MODULES = HERE / "node_modules"
 THREE = NODE_MODULES / "three"
 MAX_OPERATORS = 16
 SEND_BUFFER = 128 * 1024      # bytes the kernel may hold for one client (see listening_socket)
+MAX_BODY = 64 * 1024          # request bodies of every route but the uploads and the proxy
 
 
 def create_app(settings: WebSettings, avatar_path: str | None = None, neutral: str | None = None) -> FastAPI:
@@ -66,6 +73,12 @@ def create_app(settings: WebSettings, avatar_path: str | None = None, neutral: s
     app = FastAPI(title="EZ3D web", version="1", lifespan=lifespan,
                   description="Audience page, operator console, the /ws stream and the avatar.")
     app.state.hub, app.state.operators, app.state.library = hub, operators, library
+    upload_limit = int(settings.max_upload_mb * (1 << 20))
+    app.add_middleware(httpguard.BodyLimit, default=MAX_BODY,
+                       routes=[("/api/avatars", upload_limit + (1 << 20)),
+                               ("/api/solver/", operator_mod.MAX_PROXY_BODY + (1 << 20))])
+    httpguard.add_cors(app, settings.origins)
+    httpguard.add_validation_errors(app)
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     app.mount("/vendor/three", StaticFiles(directory=THREE), name="three")
 
@@ -74,7 +87,7 @@ def create_app(settings: WebSettings, avatar_path: str | None = None, neutral: s
                            "version": version}), "avatar")
         log.info("avatar: %s (%s)", entry.name, entry.kind)
 
-    app.include_router(avatars_mod.router(library, token, avatar_changed))
+    app.include_router(avatars_mod.router(library, token, avatar_changed, upload_limit))
     app.include_router(operator_mod.router(STATIC, operators, token, settings.rest_url))
 
     @app.get("/", include_in_schema=False)
@@ -88,7 +101,7 @@ def create_app(settings: WebSettings, avatar_path: str | None = None, neutral: s
     @app.get("/api/status")
     def status(request: Request) -> dict:
         relay = request.app.state.relay
-        return {"service": "web", "clients": len(hub.clients), "frames": hub.frames, "rejected": hub.rejected,
+        return {"service": "web", "pid": os.getpid(), "clients": len(hub.clients), "frames": hub.frames, "rejected": hub.rejected,
                 "audience": hub.describe(), "operators": len(operators.clients), "avatar": library.current.name,
                 "relay": relay.status(), "time": time.monotonic()}
 
@@ -110,8 +123,9 @@ def main(settings: WebSettings, avatar: str | None = None, neutral: str | None =
     from ..avatar.loader import AvatarError
 
     try:
+        keys.client_options(settings, "web", "solver")      # a show across machines needs its keys
         app = create_app(settings, avatar, neutral)
-    except AvatarError as e:
+    except (AvatarError, keys.KeysError) as e:
         log.error("%s", e)
         return 2
     log.info("web: http://%s:%d/ (audience), /operator, /ws; following %s", settings.bind, settings.web_port,
@@ -120,7 +134,7 @@ def main(settings: WebSettings, avatar: str | None = None, neutral: str | None =
     # per connection), the opposite of encoding a frame once for everyone
     config = uvicorn.Config(app, host=settings.bind, port=settings.web_port, log_level="warning",
                             ws_max_size=1 << 16, ws_ping_interval=10, ws_ping_timeout=10,
-                            ws_per_message_deflate=False)
+                            ws_per_message_deflate=False, access_log=False)
     uvicorn.Server(config).run(sockets=[listening_socket(settings.bind, settings.web_port)])
     return 0
 

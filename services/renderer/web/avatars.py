@@ -8,7 +8,11 @@
 - ``PUT /api/avatars/current`` ``{"name"}`` (operator token): show another one; every open
   page is told (``{"type": "avatar", "url", "name", "version"}`` on ``/ws``) and reloads it;
 - ``POST /api/avatars`` (operator token, multipart ``file``): add a ``.glb`` or a ``.zip`` of a
-  pose set (its OBJs and MTLs); it is checked before it is kept.
+  pose set (its OBJs and MTLs); it is checked before it is kept. Uploads are limited to
+  ``max_upload_mb`` (413 above). A zip is refused (422) before anything is unpacked when it holds
+  more than :data:`MAX_MEMBERS` entries, says it unpacks to more than :data:`MAX_UNPACKED_BYTES`
+  (an archive bomb; a member that lies about its size fails its CRC check and is refused too),
+  or names a member outside the archive (``..``, an absolute path).
 """
 from __future__ import annotations
 
@@ -33,7 +37,9 @@ from ..avatar.gltf import to_glb
 from ..avatar.loader import DEFAULT, AvatarError, load_avatar
 
 log = logging.getLogger("ez3d.web")
-MAX_UPLOAD_BYTES = 256 * 1024 * 1024
+MAX_UPLOAD_BYTES = 256 * 1024 * 1024     # the default of the max_upload_mb setting
+MAX_UNPACKED_BYTES = 1024 * 1024 * 1024  # a pose set's OBJs and MTLs, all together
+MAX_MEMBERS = 1000
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\- ]{0,63}$")
 
 
@@ -124,15 +130,12 @@ class AvatarLibrary:
                 z = zipfile.ZipFile(io.BytesIO(data))
             except zipfile.BadZipFile:
                 raise AvatarError(f"{filename!r}: not a zip file") from None
-            total = 0
-            for info in z.infolist():
-                base = Path(info.filename).name
-                if info.is_dir() or Path(base).suffix.lower() not in (".obj", ".mtl") or not NAME.match(Path(base).stem):
-                    continue
-                total += info.file_size
-                if total > 4 * MAX_UPLOAD_BYTES:
-                    raise AvatarError(f"{filename!r}: unpacks to more than {4 * MAX_UPLOAD_BYTES >> 20} MiB")
-                (tmp / base).write_bytes(z.read(info))
+            members = _pose_set_members(z, filename)
+            try:
+                for info in members:
+                    (tmp / Path(info.filename).name).write_bytes(z.read(info))
+            except (zipfile.BadZipFile, zipfile.LargeZipFile, NotImplementedError, EOFError, OSError) as e:
+                raise AvatarError(f"{filename!r}: a damaged zip ({e})") from None
             load_avatar(str(tmp), cache_dir=None)            # raises AvatarError naming the bad file
             tmp.rename(target)
         finally:
@@ -144,12 +147,34 @@ class AvatarLibrary:
                 "avatars": [e.describe() for e in self.entries()]}
 
 
+def _pose_set_members(z: zipfile.ZipFile, filename: str) -> list[zipfile.ZipInfo]:
+    """The OBJ and MTL members of an uploaded pose set, after the archive-bomb and path checks
+    (nothing is unpacked before they pass)."""
+    infos = z.infolist()
+    if len(infos) > MAX_MEMBERS:
+        raise AvatarError(f"{filename!r}: {len(infos)} entries, more than the {MAX_MEMBERS} a pose set may hold")
+    total = sum(max(0, i.file_size) for i in infos)
+    if total > MAX_UNPACKED_BYTES:
+        raise AvatarError(f"{filename!r}: unpacks to {total >> 20} MiB, more than the {MAX_UNPACKED_BYTES >> 20} MiB limit")
+    out = []
+    for info in infos:
+        name = info.filename.replace("\\", "/")
+        parts = name.split("/")
+        if name.startswith("/") or ".." in parts or (len(parts[0]) >= 2 and parts[0][1] == ":"):
+            raise AvatarError(f"{filename!r}: member {name[:80]!r} points outside the archive")
+        base = Path(name).name
+        if info.is_dir() or Path(base).suffix.lower() not in (".obj", ".mtl") or not NAME.match(Path(base).stem):
+            continue
+        out.append(info)
+    return out
+
+
 class Choice(BaseModel):
     model_config = ConfigDict(extra="forbid")
     name: str = Field(min_length=1, max_length=64)
 
 
-def router(library: AvatarLibrary, token: str | None, on_change) -> APIRouter:
+def router(library: AvatarLibrary, token: str | None, on_change, max_upload: int = MAX_UPLOAD_BYTES) -> APIRouter:
     r = APIRouter(tags=["avatars"])
     operator = require_token(token)
 
@@ -180,9 +205,9 @@ def router(library: AvatarLibrary, token: str | None, on_change) -> APIRouter:
 
     @r.post("/api/avatars", dependencies=[Depends(operator)], status_code=201)
     async def upload(file: UploadFile) -> dict:
-        data = await file.read(MAX_UPLOAD_BYTES + 1)
-        if len(data) > MAX_UPLOAD_BYTES:
-            raise HTTPException(413, f"avatar uploads are limited to {MAX_UPLOAD_BYTES >> 20} MiB")
+        data = await file.read(max_upload + 1)
+        if len(data) > max_upload:
+            raise HTTPException(413, f"avatar uploads are limited to {max_upload / (1 << 20):g} MiB")
         try:
             e = await asyncio.to_thread(library.add, file.filename or "avatar", data)
         except AvatarError as err:

@@ -11,11 +11,13 @@
   the solver through this so the page has one origin. Every method needs the operator token
   here (the web server may face the audience's network); the ``Authorization`` header goes on
   to the solver, which checks it again for mutating routes. The solver unreachable → 502 with
-  the reason; the solver's own status codes and bodies pass through unchanged.
+  the reason; the solver's own status codes and bodies pass through unchanged. A path with a
+  ``..`` segment is refused (400): the proxy reaches the solver's ``/api/`` and nothing else.
 """
 from __future__ import annotations
 
 import logging
+from urllib.parse import quote
 
 from fastapi import APIRouter, Depends, Request, WebSocket
 from fastapi.responses import FileResponse, JSONResponse, Response
@@ -55,10 +57,12 @@ def router(static_dir, operators: Hub, token: str | None, rest_url: str) -> APIR
     async def proxy(path: str, request: Request):
         import httpx
 
+        if ".." in path.replace("\\", "/").split("/"):
+            return JSONResponse({"detail": "a solver path may not contain '..'"}, 400)
         body = await request.body()
         if len(body) > MAX_PROXY_BODY:
             return JSONResponse({"detail": f"request bodies are limited to {MAX_PROXY_BODY >> 20} MiB"}, 413)
-        url = f"{rest_url}/api/{path}"
+        url = f"{rest_url}/api/{quote(path, safe='/')}"
         headers = {k: v for k, v in request.headers.items() if k.lower() in ("authorization", "content-type", "accept")}
         client: httpx.AsyncClient = request.app.state.http
         try:

@@ -5,6 +5,9 @@ Routers (prefix ``/api``): ``status`` (status, snapshot), ``calibration`` (stere
 when present), ``expression`` (expression calibration and its wizard), ``filters``, ``modes``
 (solver mode per shape), ``profiles`` (performer profiles), ``takes``. Every mutating route
 needs the operator token (:func:`._common.operator`); bad bodies get a 4xx with the reason.
+Before every route: a body limit (:data:`MAX_BODY` bytes, image-pair uploads to
+``/api/calibration/stereo`` their limit and the multipart framing; 413 above it, even for a streamed body) and
+CORS for the configured ``origins`` only (:mod:`ez3d.shared.httpguard`).
 """
 from __future__ import annotations
 
@@ -12,12 +15,13 @@ import importlib
 import threading
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI, Request
-from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi import FastAPI
 
+from ez3d.shared import httpguard
+from ez3d.shared.calibfile import MAX_FILE_BYTES
 from ez3d.shared.settings import SolverSettings
 
+MAX_BODY = MAX_FILE_BYTES       # the largest JSON body: a calibration file (the others check 64 KiB)
 ROUTERS = ("status", "calibration", "expression", "filters", "modes", "profiles", "takes")
 
 
@@ -38,11 +42,11 @@ def create_app(svc, settings: SolverSettings) -> FastAPI:
     app.state.svc = svc
     app.state.settings = settings
     app.state.token = settings.token.get_secret_value() if settings.token else None
-
-    @app.exception_handler(RequestValidationError)
-    async def _invalid(request: Request, exc: RequestValidationError):
-        return JSONResponse({"detail": [{"loc": list(e.get("loc", ())), "msg": str(e.get("msg", ""))[:200]}
-                                        for e in exc.errors()[:10]]}, status_code=422)
+    from .calibration import MAX_UPLOAD_BYTES
+    app.add_middleware(httpguard.BodyLimit, default=MAX_BODY,
+                       routes=[("/api/calibration/stereo", MAX_UPLOAD_BYTES + (1 << 20))])
+    httpguard.add_cors(app, settings.origins)
+    httpguard.add_validation_errors(app)
 
     for name in ROUTERS:
         try:

@@ -79,9 +79,22 @@ async def no_body(request: Request) -> None:
 
 
 def doc(model: type[BaseModel], required: bool = True) -> dict[str, Any]:
-    """``openapi_extra`` documenting ``model`` as the route's JSON body."""
+    """``openapi_extra`` documenting ``model`` as the route's JSON body (nested models inlined:
+    pydantic's ``#/$defs/…`` references mean nothing inside an OpenAPI document)."""
+    schema = model.model_json_schema()
     return {"requestBody": {"required": required,
-                            "content": {"application/json": {"schema": model.model_json_schema()}}}}
+                            "content": {"application/json": {"schema": _inline(schema, schema.pop("$defs", {}))}}}}
+
+
+def _inline(node: Any, defs: dict[str, Any]) -> Any:
+    if isinstance(node, dict):
+        ref = node.get("$ref")
+        if isinstance(ref, str) and ref.startswith("#/$defs/") and ref[8:] in defs:
+            return _inline({**defs[ref[8:]], **{k: v for k, v in node.items() if k != "$ref"}}, defs)
+        return {k: _inline(v, defs) for k, v in node.items()}
+    if isinstance(node, list):
+        return [_inline(v, defs) for v in node]
+    return node
 
 
 def not_found(what: str) -> HTTPException:
