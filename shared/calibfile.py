@@ -149,7 +149,7 @@ def loads(text: str | bytes, where: str = "calibration") -> StereoCalibration:
         raise CalibrationError(f"{where}: {len(text)} bytes is too large for a calibration file")
     try:
         d = json.loads(text)
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
         raise CalibrationError(f"{where}: not JSON ({e})") from None
     return StereoCalibration.from_dict(d, where)
 

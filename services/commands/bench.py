@@ -10,7 +10,9 @@ rig's resolution (wall clock, and CPU time of all the process' threads per pair,
 shared machine disturbs less), with and without camera effects, and the JPEG encoding the capture
 service adds), ``performer-truth`` (the solver's pipeline on a performer take against its ground
 truth: found ratio, 2D/3D landmark error, head pose error, weight errors, the tracker's own scores
-at each pose's peak) and ``performer-depth`` (the thesis' Table 4.4 on a still face at 40–80 cm).
+at each pose's peak), ``performer-depth`` (the thesis' Table 4.4 on a still face at 40–80 cm) and
+``soak`` (the whole show for ``--minutes`` with a fault injected every 30 s: time with weights
+flowing, memory growth, takes intact, every fault recovered; :mod:`ez3d.bench_soak`).
 """
 from __future__ import annotations
 
@@ -25,13 +27,15 @@ TARGETS = {
     "performer": ("ez3d.capture.performer.bench", "add_speed_arguments", "run_speed"),
     "performer-truth": ("ez3d.capture.performer.bench", "add_truth_arguments", "run_truth"),
     "performer-depth": ("ez3d.capture.performer.bench", "add_depth_arguments", "run_depth"),
+    "soak": ("ez3d.bench_soak", "add_arguments", "run"),
 }
 HELP = {"solver": "the live show: stereo pairs/s, capture→publish latency, per-stage timings",
         "filters": "every filter design: jitter on still segments vs lag on fast moves (videos, truth)",
         "solvers": "ratio vs learned per shape: error against truth, consistency between views",
         "performer": "synthetic performer: stereo pairs/s, CPU per pair, effects, JPEG",
         "performer-truth": "the solver's pipeline on a performer take against its truth",
-        "performer-depth": "the thesis' Table 4.4 on a still performer at 40-80 cm"}
+        "performer-depth": "the thesis' Table 4.4 on a still performer at 40-80 cm",
+        "soak": "the whole show for --minutes with a fault every 30 s: time flowing, memory, takes, recovery"}
 
 
 def register(sub) -> None:

@@ -108,7 +108,7 @@ class ProfileStore:
             raise ProfileError(f"{p}: too large")
         try:
             doc = json.loads(data, parse_constant=_not_json)
-        except (ValueError, UnicodeDecodeError) as e:
+        except (ValueError, UnicodeDecodeError, RecursionError) as e:
             raise ProfileError(f"{p}: not JSON ({e})") from None
         if isinstance(doc, dict) and doc.get("version", VERSION) != VERSION:
             raise ProfileError(f"{p}: profile version {doc.get('version')!r}, this build reads version {VERSION}")

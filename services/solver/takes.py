@@ -173,7 +173,7 @@ def iter_records(path: str | Path) -> Iterator[dict[str, Any] | None]:
         for line in f:
             try:
                 rec = json.loads(line, parse_constant=_not_json)     # NaN/Infinity are not JSON
-            except ValueError:
+            except (ValueError, RecursionError):
                 yield None
                 continue
             yield rec if isinstance(rec, dict) else None

@@ -26,6 +26,13 @@ def test_a_stalling_and_late_camera_leaves_the_other_view_publishing_and_the_sol
         try:
             wait_for(lambda: (http_json(base + "/api/status") or {}).get("counters", {}).get("ok", 0) > 20, 90, 0.3,
                      "the solver to solve frames")
+            # the performer's late frames are found from the pixels: all but those after a drop or
+            # another late frame (they show a frame the capture never saw), and nothing it did not delay
+            before = wait_for(lambda: (lambda c: c if c.get("late.right", 0) >= 12 else None)(capture()), 30, 0.2,
+                              "a dozen late frames from the performer")
+            detected = before["cameras"]["right"]["late"]
+            assert 0.5 * before["late.right"] <= detected <= before["late.right"], before
+            assert before["cameras"]["left"]["late"] == 0
             # a stall: the right camera delivers nothing for 2.5 s
             assert bus.request(clock, "fault", stall="right", seconds=2.5)["stalled"] == "right"
             st = wait_for(lambda: (lambda s: s if s.get("input", {}).get("faults") == {"right": "stalled"} else None)(
@@ -53,9 +60,7 @@ def test_a_stalling_and_late_camera_leaves_the_other_view_publishing_and_the_sol
     right, left = cap["cameras"]["right"], cap["cameras"]["left"]
     assert left["missing"] == left["late"] == 0 and left["fresh"] == cap["published"]
     assert right["stalls"] >= 1 and right["state"] in ("ok", "missing", "late")
-    # the performer's late frames were found from the pixels (all but those after a drop or another
-    # late frame, which show a frame the capture never saw), and no frame it did not delay
-    assert 0.5 * cap["late.right"] <= right["late"] <= cap["late.right"] and right["late"] > 0
+    assert right["late"] <= cap["late.right"]
     assert right["missing"] >= cap["dropped.right"] + 30          # the drops and the 2.5 s stall
     assert st["counters"]["input.missing.right"] >= right["missing"] * 0.5
     assert st["input"]["missing_frames"]["left"] == 0 and st["counters"]["mono"] >= 30

@@ -1,6 +1,8 @@
 """Separate machines, for real: capture + solver in one network namespace, web + a headless
 desktop renderer in another, joined by a veth pair with their own addresses. Weights must flow
-across the link to the audience socket and the renderer. Skips where namespaces are not allowed."""
+across the link to the audience socket and the renderer, over ZeroMQ CURVE (keys made by
+`ez3d keys`, as docs/operations.md tells a show across machines to do). Skips where namespaces
+are not allowed."""
 import json
 import os
 import shutil
@@ -33,6 +35,16 @@ async def main():
             out.append(json.loads(await asyncio.wait_for(ws.recv(), 20)))
     print(json.dumps({"n": len(out), "last": out[-1]}))
 asyncio.run(main())
+"""
+
+
+PLAIN_PROBE = r"""
+import sys, zmq
+s = zmq.Context().socket(zmq.SUB)
+s.setsockopt(zmq.SUBSCRIBE, b"")
+s.setsockopt(zmq.LINGER, 0)
+s.connect(sys.argv[1])
+print(int(s.poll(3000) != 0))
 """
 
 
@@ -74,7 +86,9 @@ def start(ns, args, log, env):
 
 def test_weights_cross_from_the_operator_host_to_the_audience_and_projector_hosts(hosts, tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith("EZ3D_")}
-    env.update(EZ3D_DATA_DIR=str(tmp_path / "data"), EZ3D_TOKEN="netns-test-token")
+    keys = tmp_path / "keys"
+    subprocess.run([sys.executable, "-m", "ez3d", "keys", "--dir", str(keys)], check=True, capture_output=True)
+    env.update(EZ3D_DATA_DIR=str(tmp_path / "data"), EZ3D_TOKEN="netns-test-token", EZ3D_CURVE_DIR=str(keys))
     a, b, ip_a, ip_b = hosts["a"], hosts["b"], hosts["ip_a"], hosts["ip_b"]
     procs = []
     log = open(tmp_path / "hosts.log", "w")
@@ -93,6 +107,10 @@ def test_weights_cross_from_the_operator_host_to_the_audience_and_projector_host
         assert probe.returncode == 0, probe.stderr[-500:] + (tmp_path / "hosts.log").read_text()[-1500:]
         got = json.loads(probe.stdout.strip().splitlines()[-1])
         assert got["n"] == 30 and got["last"]["type"] == "blendshapes" and got["last"]["weights"]
+        # the bus across the link is CURVE: a plain subscriber on the audience host gets nothing
+        r = subprocess.run(["ip", "netns", "exec", b, sys.executable, "-c", PLAIN_PROBE, f"tcp://{ip_a}:5551"],
+                           capture_output=True, text=True, timeout=30, env=env)
+        assert r.stdout.strip() == "0", r.stderr[-500:]
         # the web server of host B is not reachable as 127.0.0.1 from host A: it really crossed the link
         r = subprocess.run(["ip", "netns", "exec", a, sys.executable, "-c",
                             "import socket; s=socket.socket(); print(s.connect_ex(('127.0.0.1', 8080)))"],

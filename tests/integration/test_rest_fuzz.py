@@ -84,7 +84,7 @@ def test_web_routes_never_answer_5xx(services):
 
 
 RAW = (b"{", b"[1,2", b'{"name": "' + b"A" * 100_000 + b'"}', b'{"name": NaN}', b"null", b"\xff\xfe",
-       b'{"name": {"name": {"name": []}}}', b"1e999999")
+       b'{"name": {"name": {"name": []}}}', b"1e999999", b"[" * 5000, b'{"a":' * 5000)
 
 
 def test_malformed_bodies_get_a_4xx_with_a_reason_on_every_mutating_route(services):

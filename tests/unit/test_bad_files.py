@@ -37,6 +37,7 @@ def saved_profile(tmp_path):
     (lambda t: t.replace('"version": 1', '"version": 2'), "version 2"),         # another version
     (lambda t: t.replace('"learned"', "NaN"), "not JSON"),                      # NaN is not JSON
     (lambda t: "\x00\xff garbage", "not JSON"),
+    (lambda t: "[" * 100_000, "not JSON"),                                      # nested past the recursion limit
     (lambda t: t.replace('"learned"', '"nonsense"'), "modes"),                  # well-formed, not valid
 ])
 def test_a_damaged_profile_is_refused_naming_the_file(tmp_path, damage, words):
@@ -96,7 +97,7 @@ def test_malformed_frame_lines_are_skipped_and_counted(tmp_path):
     bad = [json.dumps({"type": "frame", "t": "soon", "weights": [0.1]}),       # wrong type
            json.dumps({"type": "frame", "t": 1.0}),                            # no weights
            lines[3].replace('"t": ', '"t": NaN, "x": ', 1),                    # NaN: not JSON
-           "\x00\x01\x02", "[1, 2]"]
+           "\x00\x01\x02", "[1, 2]", "[" * 100_000]
     p.write_text("\n".join(lines[:-1] + bad + lines[-1:]) + "\n")
     info = store.info("show")
     assert info["frames"] == 10 and info["bad_lines"] == len(bad) and info["complete"]
@@ -162,7 +163,8 @@ def test_a_damaged_glb_is_refused_with_the_reason(change, words):
         avatar_from_doc(parse(tampered(change), "bad.glb"), "bad", "bad.glb")
 
 
-@pytest.mark.parametrize("data", [b"[1, 2, 3]", b'{"meshes": 7}', b'{"meshes": [{"primitives": [3]}]}', b"glTF" + b"\0" * 30])
+@pytest.mark.parametrize("data", [b"[1, 2, 3]", b'{"meshes": 7}', b'{"meshes": [{"primitives": [3]}]}', b"glTF" + b"\0" * 30,
+                                  b'{"a":' * 100_000])
 def test_glb_and_gltf_json_of_the_wrong_shape_are_refused(data):
     with pytest.raises(AvatarError):
         avatar_from_doc(parse(data, "x.gltf"), "x", "x.gltf")
@@ -247,3 +249,9 @@ def test_a_glb_upload_is_checked_before_it_is_kept(library):
 
 def test_procedural_head_round_trips_through_glb():      # the base every tampered file starts from
     assert avatar_from_doc(parse(to_glb(build())), "x", "x").n_vertices == build().n_vertices
+
+
+def test_json_nested_past_the_recursion_limit_is_not_json():
+    from ez3d.shared.calibfile import CalibrationError
+    with pytest.raises(CalibrationError, match="not JSON"):
+        calibfile.loads("[" * 100_000)

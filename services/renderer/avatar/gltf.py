@@ -223,7 +223,8 @@ def parse(data: bytes, where: str = "glb", folder: Path | None = None) -> _Doc:
         return _Doc(doc, buffers, where)
     except AvatarError:
         raise
-    except (KeyError, IndexError, ValueError, struct.error, TypeError, AttributeError, OSError) as e:
+    except (KeyError, IndexError, ValueError, struct.error, TypeError, AttributeError, OSError,
+            RecursionError) as e:
         raise AvatarError(f"{where}: damaged glTF ({type(e).__name__}: {e})") from None
 
 

@@ -55,7 +55,7 @@ async def body(request: Request, model: type[M] | None = None, required: bool = 
     else:
         try:
             data = json.loads(raw, parse_constant=_no_constants)
-        except (ValueError, UnicodeDecodeError) as e:
+        except (ValueError, UnicodeDecodeError, RecursionError) as e:     # RecursionError: [[[[…
             raise HTTPException(400, f"body is not valid JSON: {str(e)[:200]}") from None
     if model is None:
         return data

@@ -110,7 +110,7 @@ def router_for(settings) -> APIRouter:
         raw = await _body(request, calibfile.MAX_FILE_BYTES)
         try:
             d = json.loads(raw)
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:   # RecursionError: [[[[…
             raise _bad(400, f"body is not JSON ({e})") from None
         if isinstance(d, dict) and "version" not in d and isinstance(d.get("calibration"), dict):
             d = d["calibration"]
@@ -238,7 +238,7 @@ def _live_job(raw: bytes, settings):
 
     try:
         d = json.loads(raw)
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:   # RecursionError: [[[[…
         raise _bad(400, f"body is not JSON ({e})") from None
     if not isinstance(d, dict):
         raise _bad(422, 'expected a JSON object {"live": N, "board": "9x6", "square": CM}')
