@@ -319,8 +319,10 @@ def check_takes(folder: Path, kills: list[dict]) -> list[dict]:
         except Exception as e:                     # a take that cannot be read is not intact
             out.append({"name": p.stem, "intact": False, "error": str(e)[:200]})
             continue
-        frames = [f.get("frame") for f in t.frames]
-        ordered = all(isinstance(a, int) and isinstance(b, int) and b > a for a, b in zip(frames, frames[1:]))
+        # in capture order (frame numbers start again when the capture restarts: t_capture does not)
+        times = [f.get("t_capture") for f in t.frames]
+        ordered = all(isinstance(a, (int, float)) and isinstance(b, (int, float)) and b > a
+                      for a, b in zip(times, times[1:]))
         rec = {"name": p.stem, "frames": len(t.frames), "complete": t.end is not None, "bad_lines": t.bad_lines,
                "intact": bool(t.frames) and ordered and t.bad_lines <= 1}
         if t.end is None and t.frames:           # cut short by a solver kill: how much did it lose?

@@ -410,6 +410,10 @@ def test_uploads_over_the_limit_archive_bombs_and_traversal_are_refused(web):
     mp = {"Content-Type": "multipart/form-data; boundary=XyZ"}
     # over the 2 MiB limit, declared (Content-Length) or streamed without a length (chunked):
     # refused at once, or as it passes the limit
+    small = multipart("small.glb", b"\0" * (1 << 20))
+    assert request(base + "/api/avatars", "POST", small, headers=mp)[0] == 401      # the token first
+    assert request(base + "/api/avatars", "POST", b"{}", token=TOKEN)[0] == 415
+    assert request(base + "/api/avatars", "POST", b"--XyZ\r\nnonsense", token=TOKEN, headers=mp)[0] in (400, 422)
     big = multipart("big.glb", b"\0" * (3 << 20))
     for chunked in (False, True):
         conn = http.client.HTTPConnection("127.0.0.1", web["web_port"], timeout=30)

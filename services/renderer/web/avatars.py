@@ -27,9 +27,10 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from fastapi import APIRouter, Depends, HTTPException, Request, UploadFile
+from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import Response
 from pydantic import BaseModel, ConfigDict, Field
+from starlette.datastructures import UploadFile
 
 from ez3d.shared.auth import require_token
 
@@ -169,6 +170,12 @@ def _pose_set_members(z: zipfile.ZipFile, filename: str) -> list[zipfile.ZipInfo
     return out
 
 
+UPLOAD_DOC = {"requestBody": {"required": True, "content": {"multipart/form-data": {"schema": {
+    "type": "object", "required": ["file"],
+    "properties": {"file": {"type": "string", "format": "binary",
+                            "description": "a .glb/.gltf, or a .zip of a pose set's OBJs"}}}}}}}
+
+
 class Choice(BaseModel):
     model_config = ConfigDict(extra="forbid")
     name: str = Field(min_length=1, max_length=64)
@@ -203,15 +210,30 @@ def router(library: AvatarLibrary, token: str | None, on_change, max_upload: int
         on_change(e, library.version)
         return library.describe()
 
-    @r.post("/api/avatars", dependencies=[Depends(operator)], status_code=201)
-    async def upload(file: UploadFile) -> dict:
-        data = await file.read(max_upload + 1)
-        if len(data) > max_upload:
-            raise HTTPException(413, f"avatar uploads are limited to {max_upload / (1 << 20):g} MiB")
+    @r.post("/api/avatars", dependencies=[Depends(operator)], status_code=201, openapi_extra=UPLOAD_DOC)
+    async def upload(request: Request) -> dict:
+        # the form is read here, after the token check (a parameter would be parsed before it)
+        if request.headers.get("content-type", "").split(";")[0].strip().lower() != "multipart/form-data":
+            raise HTTPException(415, "send multipart/form-data with the avatar as the file field 'file'")
         try:
-            e = await asyncio.to_thread(library.add, file.filename or "avatar", data)
-        except AvatarError as err:
-            raise HTTPException(422, str(err)) from None
+            form = await request.form(max_files=1, max_fields=4)
+        except HTTPException:
+            raise
+        except Exception as e:                      # malformed multipart
+            raise HTTPException(400, f"cannot read the multipart body: {str(e)[:200]}") from None
+        try:
+            file = form.get("file")
+            if not isinstance(file, UploadFile):
+                raise HTTPException(422, "upload the avatar as a file field named 'file'")
+            data = await file.read(max_upload + 1)
+            if len(data) > max_upload:
+                raise HTTPException(413, f"avatar uploads are limited to {max_upload / (1 << 20):g} MiB")
+            try:
+                e = await asyncio.to_thread(library.add, file.filename or "avatar", data)
+            except AvatarError as err:
+                raise HTTPException(422, str(err)) from None
+        finally:
+            await form.close()
         return e.describe()
 
     return r
