@@ -7,6 +7,8 @@ request body limits and CORS.
 - :func:`add_cors`: cross-origin access only for the configured origins (the ``origins``
   setting); by default none, so a page on another site can neither read the APIs nor send them
   the operator token (the browser's preflight is refused with 400).
+- :class:`CountAnswers`: every answer of 400 and above counted by status (``http.401``,
+  ``http.413``, …) for the service's status, so bad input is visible, not only refused.
 - :func:`add_validation_errors`: a body or parameter that fails validation is a 422 listing
   where and why, without echoing the input back (a NaN or an infinity in it would make the
   answer itself invalid JSON, a 500).
@@ -17,6 +19,8 @@ import json
 from typing import Sequence
 
 from fastapi import FastAPI, HTTPException, Request
+
+from .metrics import Counters
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
@@ -79,6 +83,36 @@ async def _refuse(send, limit: int, size: int) -> None:
                 "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
                             (b"connection", b"close")]})
     await send({"type": "http.response.body", "body": body})
+
+
+class CountAnswers:
+    """ASGI middleware: counts the answers of 400 and above by status into ``counters``."""
+
+    def __init__(self, app, counters: Counters):
+        self.app = app
+        self.counters = counters
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+
+        async def counted_send(msg):
+            if msg.get("type") == "http.response.start" and msg.get("status", 200) >= 400:
+                self.counters.inc(f"http.{msg['status']}")
+            await send(msg)
+
+        await self.app(scope, receive, counted_send)
+
+
+def guard(app: FastAPI, origins: Sequence[str], default: int, routes: Sequence[tuple[str, int]] = ()) -> Counters:
+    """Everything above on ``app``: answers counted (outermost), CORS, body limits, validation
+    errors. Returns the counters of refused requests."""
+    counters = Counters()
+    app.add_middleware(BodyLimit, default=default, routes=routes)
+    add_cors(app, origins)
+    app.add_middleware(CountAnswers, counters=counters)
+    add_validation_errors(app)
+    return counters
 
 
 def add_cors(app: FastAPI, origins: Sequence[str]) -> None:

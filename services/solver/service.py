@@ -102,6 +102,7 @@ class SolverService:
         self._sub: Subscriber | None = None
         self._last_preview = 0.0
         self.last_input: dict[str, Any] = {"missing": [], "faults": {}}
+        self.http_counters: Counters | None = None      # refused REST requests (set by the API)
         if settings.calib:
             self.load_calibration(calibfile.load(settings.calib), f"file {settings.calib}")
         self._restore_profile()
@@ -537,6 +538,7 @@ class SolverService:
                            "wizard": None if self.wizard is None else {"active": self.wizard.active,
                                                                       "phase": self.wizard.phase}},
             "take": take.summary() if take else None,
+            "http": self.http_counters.snapshot() if self.http_counters else {},
         }
 
 

@@ -119,5 +119,7 @@ def test_both_services_are_still_the_same_processes(services):
         st = http_json(base + "/api/status")
         assert st and st["pid"] == services["pids"][name], name
         assert services["procs"][name].poll() is None
+        # the refused requests of the fuzzing are counted by status, not only answered
+        assert sum(v for k, v in st["http"].items() if k.startswith("http.4")) > 50, (name, st["http"])
     log = (services["tmp"] / "solver.log").read_text() + (services["tmp"] / "web.log").read_text()
     assert "Traceback" not in log, log[log.index("Traceback") - 200:][:3000]

@@ -12,7 +12,8 @@ socket is read-only: what a client sends is read and thrown away.
 Routes of the operator console: :mod:`.operator`; avatars: :mod:`.avatars`. Before every route:
 a body limit (:data:`MAX_BODY`; avatar uploads ``max_upload_mb``, the solver proxy
 :data:`.operator.MAX_PROXY_BODY`; 413 above it, even for a streamed body) and CORS for the
-configured ``origins`` only (:mod:`ez3d.shared.httpguard`). Nothing is access-logged: URLs may
+configured ``origins`` only; refused requests are counted by status (``http`` in
+``/api/status``; :mod:`ez3d.shared.httpguard`). Nothing is access-logged: URLs may
 carry the operator token.
 """
 from __future__ import annotations
@@ -74,11 +75,9 @@ def create_app(settings: WebSettings, avatar_path: str | None = None, neutral: s
                   description="Audience page, operator console, the /ws stream and the avatar.")
     app.state.hub, app.state.operators, app.state.library = hub, operators, library
     upload_limit = int(settings.max_upload_mb * (1 << 20))
-    app.add_middleware(httpguard.BodyLimit, default=MAX_BODY,
-                       routes=[("/api/avatars", upload_limit + (1 << 20)),
+    refused = httpguard.guard(app, settings.origins, MAX_BODY,
+                              [("/api/avatars", upload_limit + (1 << 20)),
                                ("/api/solver/", operator_mod.MAX_PROXY_BODY + (1 << 20))])
-    httpguard.add_cors(app, settings.origins)
-    httpguard.add_validation_errors(app)
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     app.mount("/vendor/three", StaticFiles(directory=THREE), name="three")
 
@@ -103,7 +102,7 @@ def create_app(settings: WebSettings, avatar_path: str | None = None, neutral: s
         relay = request.app.state.relay
         return {"service": "web", "pid": os.getpid(), "clients": len(hub.clients), "frames": hub.frames, "rejected": hub.rejected,
                 "audience": hub.describe(), "operators": len(operators.clients), "avatar": library.current.name,
-                "relay": relay.status(), "time": time.monotonic()}
+                "relay": relay.status(), "http": refused.snapshot(), "time": time.monotonic()}
 
     @app.get("/api/status/clients")
     def clients() -> list[dict]:

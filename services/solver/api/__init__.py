@@ -7,7 +7,8 @@ when present), ``expression`` (expression calibration and its wizard), ``filters
 needs the operator token (:func:`._common.operator`); bad bodies get a 4xx with the reason.
 Before every route: a body limit (:data:`MAX_BODY` bytes, image-pair uploads to
 ``/api/calibration/stereo`` their limit and the multipart framing; 413 above it, even for a streamed body) and
-CORS for the configured ``origins`` only (:mod:`ez3d.shared.httpguard`).
+CORS for the configured ``origins`` only, and refused requests counted by status (the status'
+``http``; :mod:`ez3d.shared.httpguard`).
 """
 from __future__ import annotations
 
@@ -43,10 +44,8 @@ def create_app(svc, settings: SolverSettings) -> FastAPI:
     app.state.settings = settings
     app.state.token = settings.token.get_secret_value() if settings.token else None
     from .calibration import MAX_UPLOAD_BYTES
-    app.add_middleware(httpguard.BodyLimit, default=MAX_BODY,
-                       routes=[("/api/calibration/stereo", MAX_UPLOAD_BYTES + (1 << 20))])
-    httpguard.add_cors(app, settings.origins)
-    httpguard.add_validation_errors(app)
+    svc.http_counters = httpguard.guard(app, settings.origins, MAX_BODY,
+                                        [("/api/calibration/stereo", MAX_UPLOAD_BYTES + (1 << 20))])
 
     for name in ROUTERS:
         try:
