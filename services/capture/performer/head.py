@@ -111,6 +111,7 @@ class Head:
         # mouth interior
         self.mouth_first, mouth = n, self._mouth(P)
         m_pos, m_col, m_aux, m_tris, m_kind, self.mouth_jaw, self.mouth_src, self.mouth_follow = mouth
+        self.mouth_rim = (self.mouth_src >= 0) & (self.mouth_follow >= 1.0)      # the ring on the inner lips
         add(m_pos, np.zeros((len(m_pos), 2)), m_col, m_aux, m_tris + n, m_kind)
 
         self.rest = np.concatenate(parts_pos)
@@ -181,7 +182,7 @@ class Head:
                 xy = mc[:2] + (p[:2] - mc[:2]) * shrink + out * (0.35 + 0.6 * d) * shrink
                 z = p[2] + 0.5 + 4.2 * d
                 below = xy[1] - mc[1]
-                j = float(rig.jaw_weight[v]) if d == 0 else float(np.clip((below + 0.3) / 1.0, 0, 1))
+                j = float(rig.face_jaw_weight[v]) if d == 0 else float(np.clip((below + 0.3) / 1.0, 0, 1))
                 # flesh darkening into the throat; the palate (above) darker than the floor
                 lit = CAVITY_LIT * (1.0 - 0.9 * d ** 0.6) * (0.7 if below < 0 else 0.9)
                 put(np.array([xy[0], xy[1], z]), (0.36 * lit + 0.02, 0.11 * lit + 0.008, 0.11 * lit + 0.008),
@@ -256,8 +257,15 @@ class Head:
         """
         rig = self.rig
         face_lin = rig.linear(weights)
-        face = rig.apply_jaw(face_lin, rig.jaw_weight, weights, sideways=False)   # jawLeft/Right are fields
+        face = rig.apply_jaw(face_lin, rig.face_jaw_weight, weights, sideways=False)   # jawLeft/Right are fields
         delta = face - rig.neutral
+        # what the mouth's inside follows of the lips: all of it at the rim; deeper in, not a
+        # learned jawOpen field (the jaw bone's turn carries the inside there)
+        inner = face_lin - rig.neutral
+        jaw_field = None
+        if rig.face_jaw_weight is not rig.jaw_weight and weights.get("jawOpen"):
+            jaw_field = float(weights["jawOpen"]) * rig.fields["jawOpen"]
+            inner = inner - jaw_field
 
         X = self.rest.copy()
         X[: T.N_MESH] = face
@@ -266,8 +274,10 @@ class Head:
         m0 = self.mouth_first
         mouth = X[m0:]
         has = self.mouth_src >= 0
-        mouth[has] += (face_lin - rig.neutral)[self.mouth_src[has]] * self.mouth_follow[has, None]
+        mouth[has] += inner[self.mouth_src[has]] * self.mouth_follow[has, None]
         X[m0:] = rig.apply_jaw(mouth, self.mouth_jaw, weights)
+        if jaw_field is not None:
+            X[m0:][self.mouth_rim] += jaw_field[self.mouth_src[self.mouth_rim]]
 
         cam = X @ pose.R.T + pose.t
         # the shell blends towards the body, which takes the head's translation but not its turn

@@ -5,6 +5,12 @@ brows, the jaw's hinge) and spread over the skin by harmonic interpolation on th
 (:func:`.topology.harmonic`): the lips' and lids' openings are holes in the mesh, so an upper lip
 never drags the lower one. ``jawOpen`` is a rotation about the hinge (plus the condyle's glide
 forwards), blended per vertex by a jaw weight; every other shape is a linear blendshape.
+Where the shipped shapes learned from real faces are present (:mod:`.learn`), ``jawOpen`` is
+instead their field (lips, chin, jaw line and mouth corners as real faces move them, scaled to
+:data:`JAW_PARTING_CM`; the jaw bone's turn is fitted to it and carries only the teeth, tongue
+and mouth floor), and each blink takes the real faces' motion around the eye (the outer corner's
+drop, the skin above the lid following it down, the cheek under the eye rising) while its lid
+margins close on the performer's own eye.
 Units: cm, head frame (x to the performer's left, y down, z into the head; "forward" is −z).
 
 Shapes: jawOpen, jawLeft, jawRight, mouthSmileLeft/Right, mouthFrownLeft/Right, mouthPucker,
@@ -17,7 +23,7 @@ import math
 
 import numpy as np
 
-from . import topology as T
+from . import learn, topology as T
 
 JAW_OPEN_DEG = 16.0                # the jaw's turn at jawOpen = 1 (with the glide: ≈ 3.5 cm between the lips)
 JAW_SIDE_CM = 0.9                  # the jaw's shift at jawLeft/jawRight = 1
@@ -26,6 +32,12 @@ JAW_GLIDE_CM = (0.0, 1.9, -1.0)    # the condyles' glide at jawOpen = 1 (down an
 # Closed lids meet at the lower lid (line: fraction of the opening above it), the upper lid a
 # little past it (overshoot, cm) so no slit of eye remains; forward: how far the lid comes out.
 BLINK = {"line": -0.02, "overshoot": 0.07, "forward": 0.0}
+# With the learned shapes: the parting of the inner lips at jawOpen = 1 (cm; real faces' widest
+# frames here part them by 2.3 cm, a wide-open mouth by 4 or more), and the gain on the real
+# faces' motion around a closing eye (1: as far as the real blinks went, per full closing).
+JAW_PARTING_CM = 3.9
+BLINK_LEARNED_GAIN = 1.5
+BLINK_CORNER_SHARE = (0.6, 0.3)    # how much of a corner's motion the next two margin points take
 SIDES = {"Left": ("left", 1.0), "Right": ("right", -1.0)}      # ARKit suffix → (side, x sign)
 # The shapes the rig drives (ARKit names); any other name in a script is accepted and ignored.
 SHAPES = ("jawOpen", "jawLeft", "jawRight", "mouthSmileLeft", "mouthSmileRight", "mouthFrownLeft",
@@ -50,8 +62,9 @@ class Rig:
         The tessellation.
     """
 
-    def __init__(self, neutral: np.ndarray, tris: np.ndarray):
+    def __init__(self, neutral: np.ndarray, tris: np.ndarray, learned: dict | None = None):
         self.neutral = np.asarray(neutral, float)
+        self.learned = learn.shapes() if learned is None else learned
         self.n = len(self.neutral)
         self.edges = T.edges(tris)
         self.L = T.laplacian(T.N_SURFACE, self.edges)
@@ -170,7 +183,10 @@ class Rig:
             for v in brow["upper"] + brow["lower"]:
                 closed[v] = np.zeros(3)
             region = self.near(list(up) + list(lo), 0.9)
-            self.fields["eyeBlink" + suffix] = self.harmonic(closed, region)
+            if "eyeBlink" + suffix in self.learned:
+                self.fields["eyeBlink" + suffix] = self._learned_blink(suffix, closed, up, lo, brow)
+            else:
+                self.fields["eyeBlink" + suffix] = self.harmonic(closed, region)
             squint = {v: d * (0.25 if d[1] > 0 else 1.6) for v, d in closed.items()}
             squint.update({v: np.zeros(3) for v in brow["upper"] + brow["lower"]})
             self.fields["eyeSquint" + suffix] = self.harmonic(squint, region)
@@ -231,6 +247,13 @@ class Rig:
             jo[v] = np.array([-JAW_CORNERS_IN * sx, 0.0, 0.0])
         jo.update({v: np.zeros(3) for v in oval + [1, 2, 4]})
         self.fields["jawOpen"] = self.harmonic(jo, self.near([13, 14, 61, 291], 2.5))
+        # the face's own jaw weight: with a learned jawOpen the field is the whole motion
+        self.face_jaw_weight = self.jaw_weight
+        self.jaw_fit = (JAW_OPEN_DEG, np.asarray(JAW_GLIDE_CM, float))
+        if "jawOpen" in self.learned:
+            self.fields["jawOpen"] = self._learned_jaw()
+            self.face_jaw_weight = np.zeros(self.n)
+            self.jaw_fit = self._fit_jaw_bone(self.fields["jawOpen"])
 
         # pucker: lips gather to the centre and come forwards
         pk = {}
@@ -251,6 +274,72 @@ class Rig:
         puff *= (1 - mouth_lock)[:, None]
         self.fields["cheekPuff"] = puff
 
+    # -- shapes learned from real faces (:mod:`.learn`) ---------------------------------------
+    def _learned_jaw(self) -> np.ndarray:
+        """``jawOpen`` from real faces: their field (cm per cm of parting) at
+        :data:`JAW_PARTING_CM`, spread harmonically to zero at the eyes' level. What hangs from
+        the jaw (lower lip, chin, corners, cheeks) goes on as far as the parting; the upper
+        lip's middle, which hangs from the skull, only as far as in the widest real frame, and
+        along the lip it joins the corners' drop (as a wide-open mouth is an oval, not a box)."""
+        P = self.neutral
+        L = self.learned["jawOpen"]
+        full, held = JAW_PARTING_CM, min(JAW_PARTING_CM, L.measure_max)
+        fixed = {int(v): full * d for v, d in zip(L.vertices, L.delta)}
+        mc, half = self.mouth_centre, self.mouth_half_width
+        for v in range(T.N_SURFACE):              # the skin between the nose and the upper lip
+            if v in fixed and abs(P[v, 0] - mc[0]) < 0.4 * half and P[2, 1] <= P[v, 1] < P[0, 1]:
+                fixed[v] = fixed[v] * held / full
+        for lip, corner in ((T.UPPER_OUTER_LIP, (61, 291)), (T.UPPER_INNER_LIP, (78, 308))):
+            for v in lip[1:-1]:
+                if v not in fixed:
+                    continue
+                r = min(1.0, abs(P[v, 0] - mc[0]) / half)
+                c = fixed.get(corner[0] if P[v, 0] < mc[0] else corner[1], np.zeros(3))
+                own = fixed[v] * held / full
+                fixed[v] = np.array([own[0], own[1] + (c[1] - own[1]) * r * r, own[2]])
+        lids = [v for e in T.EYES.values() for v in e["lower"]]
+        above = P[: T.N_SURFACE, 1] < P[lids, 1].max()
+        for v in np.nonzero(above)[0]:
+            fixed.setdefault(int(v), np.zeros(3))
+        return self.harmonic(fixed, np.ones(T.N_SURFACE, bool))
+
+    def _learned_blink(self, suffix, closed, up, lo, brow) -> np.ndarray:
+        """A blink: the lid margins close on this eye (``closed``), the corners and the skin
+        around follow the real faces' blinks; zero beyond the learned region."""
+        L = self.learned["eyeBlink" + suffix]
+        idx, delta = L.vertices, L.delta
+        fixed = {int(v): BLINK_LEARNED_GAIN * d for v, d in zip(idx, delta)}
+        corners = {int(up[0]): fixed.get(int(up[0]), np.zeros(3)), int(up[-1]): fixed.get(int(up[-1]), np.zeros(3))}
+        for v in list(up[1:-1]) + list(lo[1:-1]):
+            fixed[int(v)] = closed[int(v)] + np.array([fixed.get(int(v), np.zeros(3))[0], 0.0, 0.0])
+        # the margins next to the corners go with them (the lid's ends are the corners' own)
+        for loop in (up, lo):
+            for end, nxt in ((0, (1, 2)), (-1, (-2, -3))):
+                for k, share in zip(nxt, BLINK_CORNER_SHARE):
+                    fixed[int(loop[k])] = fixed[int(loop[k])] + share * corners[int(loop[end])]
+        region = np.zeros(T.N_SURFACE, bool)
+        region[idx[idx < T.N_SURFACE]] = True
+        region[list(up) + list(lo)] = True
+        return self.harmonic(fixed, region | self.near(list(up) + list(lo), 0.5))
+
+    def _fit_jaw_bone(self, field: np.ndarray) -> tuple[float, np.ndarray]:
+        """``(degrees, glide)`` of the jaw bone's turn about :attr:`jaw_pivot` that best carries
+        the lower lip's middle and the chin as ``field`` (jawOpen = 1) moves them: what the
+        teeth, tongue and mouth floor ride on."""
+        pts = [14, 87, 317, 178, 402, 17, 84, 314, 152, 148, 377]
+        wts = np.array([2.0, 2, 2, 1, 1, 1, 1, 1, 1, 1, 1])
+        P, target = self.neutral[pts], field[pts]
+        best = None
+        for deg in np.linspace(0.0, 40.0, 401):
+            R = _rot_x(deg)
+            moved = (P - self.jaw_pivot) @ R.T + self.jaw_pivot - P
+            glide = np.average(target - moved, axis=0, weights=wts)
+            glide[0] = 0.0
+            err = float(np.sum(wts[:, None] * (moved + glide - target) ** 2))
+            if best is None or err < best[0]:
+                best = (err, float(deg), glide)
+        return best[1], best[2]
+
     @staticmethod
     def _sorted_x(pts):
         o = np.argsort(pts[:, 0])
@@ -264,8 +353,9 @@ class Rig:
     def jaw_transform(self, weights: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
         """``(R, t)`` of the jaw bone (head frame): ``x' = R x + t`` for a fully jaw-bound point."""
         a = float(np.clip(weights.get("jawOpen", 0.0), 0.0, 1.0))
-        R = _rot_x(JAW_OPEN_DEG * a)
-        t = self.jaw_pivot - R @ self.jaw_pivot + a * np.asarray(JAW_GLIDE_CM)
+        deg, glide = self.jaw_fit
+        R = _rot_x(deg * a)
+        t = self.jaw_pivot - R @ self.jaw_pivot + a * glide
         return R, t
 
     def linear(self, weights: dict[str, float]) -> np.ndarray:
@@ -279,7 +369,7 @@ class Rig:
 
     def deform(self, weights: dict[str, float]) -> np.ndarray:
         """The face ``(478, 3)`` with ``weights`` (ARKit names, 0..1; unknown names ignored)."""
-        return self.apply_jaw(self.linear(weights), self.jaw_weight, weights, sideways=False)
+        return self.apply_jaw(self.linear(weights), self.face_jaw_weight, weights, sideways=False)
 
     def apply_jaw(self, pts: np.ndarray, jaw_weight: np.ndarray, weights: dict[str, float],
                   sideways: bool = True) -> np.ndarray:
