@@ -16,7 +16,7 @@ import numpy as np
 
 from . import topology as T
 
-LASH = {"width_cm": 0.08, "shadow_cm": 0.09, "darkness": 0.85, "shade": 0.07, "mask_up": 0.8, "mask_down": 0.25,
+LASH = {"width_cm": 0.08, "shadow_cm": 0.09, "darkness": 0.85, "shade": 0.2, "mask_up": 0.8, "mask_down": 0.25,
         "mask_side": 0.2, "fade": 0.1}
 
 
@@ -85,9 +85,10 @@ def closed_texture(model, closed_face: np.ndarray) -> np.ndarray:
         filled = cv2.inpaint(np.ascontiguousarray(crop), mask, r, cv2.INPAINT_TELEA)
         filled = cv2.GaussianBlur(filled, (0, 0), 0.6) * (mask[..., None] > 0) + filled * (mask[..., None] == 0)
         crop = filled.astype(np.float32)
-        # lid convexity: a soft highlight over the cornea, shadow towards the corners
+        # lid convexity: a soft highlight where the closed lid lies over the cornea (centred on
+        # the iris), shadow towards the corners
         yy, xx = np.mgrid[0:crop.shape[0], 0:crop.shape[1]].astype(np.float32)
-        c = _px(model, P[[up[len(up) // 2]]])[0] - [x0, y0]
+        c = _px(model, P[[e["iris"][0]]])[0] - [x0, y0]
         ew = float(np.linalg.norm(_px(model, P[[up[0]]]) - _px(model, P[[up[-1]]])))
         g = np.exp(-(((xx - c[0]) / (0.45 * ew)) ** 2 + ((yy - c[1]) / (0.5 * h_eye / s)) ** 2))
         soft = cv2.GaussianBlur(mask.astype(np.float32) / 255.0, (0, 0), 2.0)

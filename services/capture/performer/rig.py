@@ -35,7 +35,7 @@ BLINK = {"line": -0.02, "overshoot": 0.07, "forward": 0.0}
 # With the learned shapes: the parting of the inner lips at jawOpen = 1 (cm; real faces' widest
 # frames here part them by 2.3 cm, a wide-open mouth by 4 or more), and the gain on the real
 # faces' motion around a closing eye (1: as far as the real blinks went, per full closing).
-JAW_PARTING_CM = 3.9
+JAW_PARTING_CM = 4.0
 BLINK_LEARNED_GAIN = 1.5
 BLINK_CORNER_SHARE = (0.6, 0.3)    # how much of a corner's motion the next two margin points take
 SIDES = {"Left": ("left", 1.0), "Right": ("right", -1.0)}      # ARKit suffix → (side, x sign)
@@ -283,8 +283,12 @@ class Rig:
         along the lip it joins the corners' drop (as a wide-open mouth is an oval, not a box)."""
         P = self.neutral
         L = self.learned["jawOpen"]
-        full, held = JAW_PARTING_CM, min(JAW_PARTING_CM, L.measure_max)
-        fixed = {int(v): full * d for v, d in zip(L.vertices, L.delta)}
+        at = {int(v): d for v, d in zip(L.vertices, L.delta)}
+        held = min(JAW_PARTING_CM, L.measure_max)
+        # the lower lip's drop for a parting of JAW_PARTING_CM, the upper lip's being held
+        up, lo = (at.get(v, np.zeros(3))[1] for v in (13, 14))
+        full = (JAW_PARTING_CM + held * up) / lo if lo > 0 else JAW_PARTING_CM
+        fixed = {v: full * d for v, d in at.items()}
         mc, half = self.mouth_centre, self.mouth_half_width
         for v in range(T.N_SURFACE):              # the skin between the nose and the upper lip
             if v in fixed and abs(P[v, 0] - mc[0]) < 0.4 * half and P[2, 1] <= P[v, 1] < P[0, 1]:
