@@ -51,10 +51,12 @@ def test_take_on_disk_is_recovered_by_the_pipeline(tmp_path):
     assert s["head_pose_median_deg"] <= 2.0
     for k in ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "eyeBlinkLeft", "eyeBlinkRight"):
         assert s["weights_mae"][k] <= 0.15, (k, s["weights_mae"])
-    # realism: the tracker's own scores at each pose's peak (see docs/accuracy.md for the figures)
+    # realism: the tracker's own scores at each pose's peak (see docs/accuracy.md for the figures;
+    # the right eye's blink falls short of 0.7: the tracker reads a closed right eye lower than a
+    # closed left one, on a mirrored image too)
     sc = s["tracker_scores_at_peak"]
-    assert sc["mouthSmileLeft"] >= 0.7 and sc["mouthSmileRight"] >= 0.7
-    assert sc["jawOpen"] >= 0.55 and sc["eyeBlinkLeft"] >= 0.5 and sc["eyeBlinkRight"] >= 0.5
+    assert sc["mouthSmileLeft"] >= 0.7 and sc["mouthSmileRight"] >= 0.7 and sc["jawOpen"] >= 0.7
+    assert sc["eyeBlinkLeft"] >= 0.65 and sc["eyeBlinkRight"] >= 0.55
 
 
 def test_tracker_finds_the_face_through_the_default_script():
