@@ -68,7 +68,7 @@ def test_rig_opens_the_jaw_and_closes_the_eyes_as_real_faces_do(neutral):
 
 def test_rig_without_learned_shapes_keeps_its_anatomical_ones(neutral):
     rig = Rig(neutral, T.triangles(), learned={})
-    assert rig.face_jaw_weight is rig.jaw_weight and rig.jaw_fit[0] > 0
+    assert not rig.jaw_learned and rig.face_jaw_weight is rig.jaw_weight and rig.jaw_fit[0] > 0
     J = rig.deform({"jawOpen": 1.0})
     assert np.linalg.norm(J[13] - J[14]) > 3.0
 

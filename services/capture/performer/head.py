@@ -263,7 +263,7 @@ class Head:
         # learned jawOpen field (the jaw bone's turn carries the inside there)
         inner = face_lin - rig.neutral
         jaw_field = None
-        if rig.face_jaw_weight is not rig.jaw_weight and weights.get("jawOpen"):
+        if rig.jaw_learned and weights.get("jawOpen"):
             jaw_field = float(weights["jawOpen"]) * rig.fields["jawOpen"]
             inner = inner - jaw_field
 

@@ -42,6 +42,7 @@ from . import topology as T
 log = logging.getLogger(__name__)
 
 FILE = Path(__file__).with_name("faces") / "learned_shapes.json"
+REPO = Path(__file__).resolve().parents[3]          # the repository (services/capture/performer/ here)
 VERSION = 1
 IPD_CM = 6.3                  # the performer's scale (lift.IPD_CM)
 # Points no expression here moves: nose, upper forehead, temples (not the eye corners: a blink
@@ -74,7 +75,6 @@ class Sequence:
     mesh: np.ndarray
     scores: dict[str, np.ndarray]
     licence: str = ""
-    size: tuple[int, int] = (0, 0)
     info: dict = field(default_factory=dict)
 
     @property
@@ -352,8 +352,7 @@ def read_sources(data: Path, tracker_factory) -> list[Sequence]:
             frames.append(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
         cap.release()
         mesh, scores = _track(frames, tracker_factory, fps, video=True)
-        seqs.append(Sequence(rel, mesh, scores, licence, frames[0].shape[1::-1] if frames else (0, 0),
-                             {"licence_file": str(Path(rel).parent / lic)}))
+        seqs.append(Sequence(rel, mesh, scores, licence, {"licence_file": str(Path(rel).parent / lic)}))
     d = data / STILLS[0]
     if d.exists():
         for cam in ("Left", "Middle", "Right"):
@@ -362,7 +361,7 @@ def read_sources(data: Path, tracker_factory) -> list[Sequence]:
                 continue
             imgs = [cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB) for f in files]
             mesh, scores = _track(imgs, tracker_factory, 1.0, video=False)
-            seqs.append(Sequence(f"{STILLS[0]}/{cam}", mesh, scores, STILLS[1], imgs[0].shape[1::-1],
+            seqs.append(Sequence(f"{STILLS[0]}/{cam}", mesh, scores, STILLS[1],
                                  {"licence_file": "stereo-faces-twente/LICENSE"}))
     return seqs
 
@@ -371,7 +370,7 @@ def main(argv=None) -> int:
     from ez3d.solver.tracking import FaceTracker
 
     ap = argparse.ArgumentParser(prog="python -m ez3d.capture.performer.learn", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--data", default=str(Path(__file__).resolve().parents[3].parent / "shared" / "data"),
+    ap.add_argument("--data", default=str(REPO.parent / "shared" / "data"),
                     help="the reference data (default: ../shared/data beside the repository)")
     ap.add_argument("--out", default=str(FILE), help=f"where to write (default {FILE})")
     args = ap.parse_args(argv)

@@ -32,9 +32,9 @@ JAW_GLIDE_CM = (0.0, 1.9, -1.0)    # the condyles' glide at jawOpen = 1 (down an
 # Closed lids meet at the lower lid (line: fraction of the opening above it), the upper lid a
 # little past it (overshoot, cm) so no slit of eye remains; forward: how far the lid comes out.
 BLINK = {"line": -0.02, "overshoot": 0.07, "forward": 0.0}
-# With the learned shapes: the parting of the inner lips at jawOpen = 1 (cm; real faces' widest
-# frames here part them by 2.3 cm, a wide-open mouth by 4 or more), and the gain on the real
-# faces' motion around a closing eye (1: as far as the real blinks went, per full closing).
+# With the learned shapes: the parting of the inner lips at jawOpen = 1 (cm; the real faces'
+# widest frames here part them by 1.7 cm, a wide-open mouth by 4 or more), and the gain on the
+# real faces' motion around a closing eye (1: as far as the real blinks went, per full closing).
 JAW_PARTING_CM = 4.0
 BLINK_LEARNED_GAIN = 1.5
 BLINK_CORNER_SHARE = (0.6, 0.3)    # how much of a corner's motion the next two margin points take
@@ -184,7 +184,7 @@ class Rig:
                 closed[v] = np.zeros(3)
             region = self.near(list(up) + list(lo), 0.9)
             if "eyeBlink" + suffix in self.learned:
-                self.fields["eyeBlink" + suffix] = self._learned_blink(suffix, closed, up, lo, brow)
+                self.fields["eyeBlink" + suffix] = self._learned_blink(suffix, closed, up, lo)
             else:
                 self.fields["eyeBlink" + suffix] = self.harmonic(closed, region)
             squint = {v: d * (0.25 if d[1] > 0 else 1.6) for v, d in closed.items()}
@@ -250,7 +250,8 @@ class Rig:
         # the face's own jaw weight: with a learned jawOpen the field is the whole motion
         self.face_jaw_weight = self.jaw_weight
         self.jaw_fit = (JAW_OPEN_DEG, np.asarray(JAW_GLIDE_CM, float))
-        if "jawOpen" in self.learned:
+        self.jaw_learned = "jawOpen" in self.learned
+        if self.jaw_learned:
             self.fields["jawOpen"] = self._learned_jaw()
             self.face_jaw_weight = np.zeros(self.n)
             self.jaw_fit = self._fit_jaw_bone(self.fields["jawOpen"])
@@ -290,8 +291,10 @@ class Rig:
         full = (JAW_PARTING_CM + held * up) / lo if lo > 0 else JAW_PARTING_CM
         fixed = {v: full * d for v, d in at.items()}
         mc, half = self.mouth_centre, self.mouth_half_width
+        upper_lip = set(T.UPPER_OUTER_LIP + T.UPPER_INNER_LIP)
         for v in range(T.N_SURFACE):              # the skin between the nose and the upper lip
-            if v in fixed and abs(P[v, 0] - mc[0]) < 0.4 * half and P[2, 1] <= P[v, 1] < P[0, 1]:
+            if (v in fixed and v not in upper_lip and abs(P[v, 0] - mc[0]) < 0.4 * half
+                    and P[2, 1] <= P[v, 1] < P[0, 1]):
                 fixed[v] = fixed[v] * held / full
         for lip, corner in ((T.UPPER_OUTER_LIP, (61, 291)), (T.UPPER_INNER_LIP, (78, 308))):
             for v in lip[1:-1]:
@@ -307,7 +310,7 @@ class Rig:
             fixed.setdefault(int(v), np.zeros(3))
         return self.harmonic(fixed, np.ones(T.N_SURFACE, bool))
 
-    def _learned_blink(self, suffix, closed, up, lo, brow) -> np.ndarray:
+    def _learned_blink(self, suffix, closed, up, lo) -> np.ndarray:
         """A blink: the lid margins close on this eye (``closed``), the corners and the skin
         around follow the real faces' blinks; zero beyond the learned region."""
         L = self.learned["eyeBlink" + suffix]
