@@ -2,7 +2,8 @@
 
 Message: ``[frame.stereo][header][left image][right image]``; header fields beyond the common
 ones: ``frame`` (source frame index), ``missing`` (sides that failed this time), ``calib_id``
-(hash of the rig calibration when the source knows it) and, on the first frames and every
+(hash of the rig calibration when the source knows it; ``calib_exact`` true when the images
+are rendered through that very rig, the synthetic sources) and, on the first frames and every
 ``CALIB_EVERY`` frames after, ``calib`` (the calibration itself, in the calibration file format),
 so a solver that starts late learns the rig without a side channel. A side that failed is
 published as an empty placeholder buffer and listed in ``missing``; ``faults`` says why for each
@@ -122,6 +123,8 @@ class CaptureService:
             header["truth"] = frame.meta["truth"]
         if self.calib_id:
             header["calib_id"] = self.calib_id
+            if self.source.calibration_exact:
+                header["calib_exact"] = True
             if self.published < 3 or self.published % CALIB_EVERY == 0:
                 header["calib"] = self.calib
         self.pub.publish(T.FRAME_STEREO, header, parts)

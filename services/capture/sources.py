@@ -36,9 +36,12 @@ class StereoFrame:
 
 
 class Source:
-    """Base class: ``calibration`` is known for synthetic rigs, None for real cameras/files."""
+    """Base class: ``calibration`` is known for synthetic rigs, None for real cameras/files
+    (unless ``--calib`` names one). ``calibration_exact``: the images are rendered through that
+    very rig (synthetic sources), so it is the truth, not an estimate."""
 
     calibration: StereoCalibration | None = None
+    calibration_exact = False
     paced = False          # True when read() already waits for the frame time (cameras)
     name = "source"
 
@@ -59,6 +62,7 @@ class PhotoSource(Source):
     """A real photo on a plane seen by two virtual cameras, animated (see :mod:`.photo`)."""
 
     name = "photo"
+    calibration_exact = True
 
     def __init__(self, photo: str | None = None, fps: float = 30.0, model=None):
         super().__init__()

@@ -87,6 +87,7 @@ class SolverService:
         self.wizard: Wizard | None = None
         self.calib: StereoCalibration | None = None
         self.calib_source = "none"
+        self.calib_restored = False      # calib is the one saved over REST in an earlier run
         self.calib_id: str | None = None
         self.latest: FrameResult | None = None
         self.latest_frame = -1
@@ -108,10 +109,11 @@ class SolverService:
         self._restore_profile()
 
     # -- stereo calibration -------------------------------------------------------------
-    def load_calibration(self, calib: StereoCalibration, source: str) -> None:
-        """Use ``calib`` from the next frame on (no restart)."""
+    def load_calibration(self, calib: StereoCalibration, source: str, restored: bool = False) -> None:
+        """Use ``calib`` from the next frame on (no restart). ``restored``: the one saved over
+        REST in an earlier run (an exact rig advertised by the capture outranks it)."""
         with self._lock:
-            self.calib, self.calib_source = calib, source
+            self.calib, self.calib_source, self.calib_restored = calib, source, restored
             if self._pipeline is not None:
                 self._pipeline.set_calibration(calib)
         log.info("calibration in force: %s (baseline %.1f cm)", source, calib.baseline_cm)
@@ -121,7 +123,13 @@ class SolverService:
         if not cid or cid == self.calib_id or "calib" not in header:
             return
         if self.calib_source.startswith(("file", "rest")):
-            return                    # an operator's calibration wins over the capture's own
+            # an operator's calibration wins over the capture's own, except one merely restored
+            # from an earlier run (set over REST for other cameras, perhaps) when the capture
+            # renders through a rig it knows exactly (the synthetic performer)
+            if not (self.calib_restored and header.get("calib_exact")):
+                return
+            log.warning("the capture renders through its own exact rig %s: the calibration restored "
+                        "from %s is set aside", cid, self.calib_source)
         try:
             calib = StereoCalibration.from_dict(header["calib"], "capture's calibration")
         except CalibrationError as e:

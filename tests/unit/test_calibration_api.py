@@ -87,6 +87,29 @@ def test_put_adopts_persists_and_survives_a_restart(tmp_path):
     assert svc3.calib.baseline_cm == pytest.approx(20.0, rel=1e-3)   # --calib wins over the saved one
 
 
+def test_an_exact_capture_rig_outranks_only_a_restored_calibration(tmp_path):
+    """A calibration saved over REST (for real cameras, say) and restored after a restart gives
+    way to a rig the capture renders through exactly (the performer); one set in this run, one
+    named by --calib, or a capture's estimated rig (cameras with --calib) does not."""
+    c, svc = make_client(tmp_path)
+    assert c.put(URL, json=synthetic.rig(baseline=12.0).to_dict(), headers=AUTH).status_code == 200
+    performer = synthetic.rig(baseline=18.0).to_dict()
+    exact = {"calib_id": "perf", "calib": performer, "calib_exact": True}
+    svc._adopt_capture_calibration(exact)
+    assert svc.calib.baseline_cm == pytest.approx(12.0, rel=1e-3)            # set in this run: the operator's
+    c2, svc2 = make_client(tmp_path)                               # restart: the REST one restored
+    assert svc2.calib_restored and svc2.calib.baseline_cm == pytest.approx(12.0, rel=1e-3)
+    svc2._adopt_capture_calibration({"calib_id": "cams", "calib": performer})   # an estimate
+    assert svc2.calib.baseline_cm == pytest.approx(12.0, rel=1e-3)
+    svc2._adopt_capture_calibration(exact)
+    assert svc2.calib.baseline_cm == pytest.approx(18.0, rel=1e-3) and svc2.calib_source == "capture (synthetic rig)"
+    assert not svc2.calib_restored
+    named = calibfile.save(tmp_path / "named.json", synthetic.rig(baseline=20.0))
+    c3, svc3 = make_client(tmp_path, calib=str(named))
+    svc3._adopt_capture_calibration(exact)
+    assert svc3.calib.baseline_cm == pytest.approx(20.0, rel=1e-3)  # --calib: the operator's choice
+
+
 @pytest.mark.parametrize("body, words", [
     ({"live": 2}, '"live" must be'),
     ({"live": "many"}, '"live" must be'),

@@ -21,6 +21,7 @@ log = logging.getLogger(__name__)
 
 class PerformerSource(Source):
     name = "performer"
+    calibration_exact = True
 
     def __init__(self, settings: CaptureSettings, clock=time.monotonic):
         super().__init__()

@@ -50,7 +50,7 @@ def restore(svc, settings) -> None:
     if settings.calib or not p.is_file():
         return
     try:
-        svc.load_calibration(calibfile.load(p), f"file {p} (set over REST)")
+        svc.load_calibration(calibfile.load(p), f"file {p} (set over REST)", restored=True)
     except CalibrationError as e:
         log.warning("ignoring the saved calibration: %s", e)
 
