@@ -50,7 +50,9 @@ class PerformerSource(Source):
                 self.counters.inc(f"dropped.{side}")
         if "late" in f.truth:
             self.counters.inc("late." + next(iter(f.truth["late"])))
-        out = StereoFrame(f.left, f.right, now, self._i, {"truth": truth.compact(f.truth)})
+        # stamped when the pair is delivered, as a camera's is (sources.CameraSource): the
+        # rendering is the synthetic camera's readout, not the product's latency
+        out = StereoFrame(f.left, f.right, self.clock(), self._i, {"truth": truth.compact(f.truth)})
         self._i += 1
         return out
 
