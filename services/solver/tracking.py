@@ -17,6 +17,10 @@ from . import model as model_file
 log = logging.getLogger(__name__)
 
 N_MESH = 478
+# MediaPipe's normalised landmarks put pixel centres at +0.5 (x·width = 0 is the image's left
+# edge); the calibration, OpenCV and everything downstream put them at integers. Taken out here,
+# once, so every pixel the product reports is in OpenCV's convention.
+PIXEL_CENTRE_OFFSET = 0.5
 BLENDSHAPE_NAMES: tuple[str, ...] = ()   # filled from the model on first result (52 incl. _neutral)
 
 
@@ -24,8 +28,8 @@ BLENDSHAPE_NAMES: tuple[str, ...] = ()   # filled from the model on first result
 class TrackResult:
     """What one tracker saw in one image.
 
-    ``mesh``: ``(478, 3) float32`` pixel x, y and MediaPipe's relative depth (pixels, same scale
-    as x), or None when ``ok`` is false. ``scores``: ``{ARKit name: 0..1}`` from the model.
+    ``mesh``: ``(478, 3) float32`` pixel x, y (OpenCV's convention: the first pixel's centre is
+    0, 0) and MediaPipe's relative depth (pixels, same scale as x), or None when ``ok`` is false. ``scores``: ``{ARKit name: 0..1}`` from the model.
     ``matrix``: MediaPipe's 4×4 face transform (cm, its canonical face), or None.
     ``quality``: 0..10 as in the thesis (0 = lost); ``parts``: its factors (each 0..1).
     ``yaw_deg``/``pitch_deg``: the face's turn in this view (yaw > 0: towards the performer's
@@ -192,7 +196,8 @@ class FaceTracker:
         if not r.face_landmarks:
             return self._lost("no face")
         h, w = image.shape[:2]
-        mesh = np.array([(p.x * w, p.y * h, p.z * w) for p in r.face_landmarks[0]], np.float32)
+        mesh = np.array([(p.x * w - PIXEL_CENTRE_OFFSET, p.y * h - PIXEL_CENTRE_OFFSET, p.z * w)
+                         for p in r.face_landmarks[0]], np.float32)
         matrix = np.array(r.facial_transformation_matrixes[0], np.float64) if r.facial_transformation_matrixes else None
         quality, parts = quality_of(mesh, matrix, image.shape, self._previous)
         if quality < self.min_quality:

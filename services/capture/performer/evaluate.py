@@ -19,9 +19,6 @@ from ez3d.solver import expressions, headpose
 from ez3d.solver.landmarks68 import MAPPING
 
 SCORED = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "eyeBlinkLeft", "eyeBlinkRight")
-# MediaPipe's landmarks are in pixel-edge coordinates (pixel centres at +0.5); the truth and the
-# calibration use OpenCV's (centres at integers).
-MEDIAPIPE_OFFSET_PX = 0.5
 
 
 @dataclass
@@ -93,9 +90,6 @@ def evaluate(frames, calib, make_tracker, table=None) -> Report:
     try:
         for i, (left, right, tr) in enumerate(frames):
             rl, rr = pipe.track(left, right, tr.get("t", i / 30.0))
-            for r in (rl, rr):
-                if r.ok:
-                    r.mesh[:, :2] -= MEDIAPIPE_OFFSET_PX
             res = pipe.solve_tracked(rl, rr, tr.get("t", i / 30.0))
             results.append((res, rl, rr))
             truths.append(tr)

@@ -61,7 +61,7 @@ def track_views(ctx, head: Head, calib, poses, tracker_factory):
                             if not res.ok:
                                 out.append((P, None))
                                 continue
-                            px = res.mesh[:, :2].astype(np.float64) - 0.5    # MediaPipe: pixel centres at +0.5
+                            px = res.mesh[:, :2].astype(np.float64)
                             out.append((P, cv2.undistortPoints(px.reshape(-1, 1, 2), K, D).reshape(-1, 2)))
     finally:
         r.release()
