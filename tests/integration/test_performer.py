@@ -52,8 +52,9 @@ def test_take_on_disk_is_recovered_by_the_pipeline(tmp_path):
     for k in ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "eyeBlinkLeft", "eyeBlinkRight"):
         assert s["weights_mae"][k] <= 0.15, (k, s["weights_mae"])
     # realism: the tracker's own scores at each pose's peak (see docs/accuracy.md for the figures;
-    # the right eye's blink falls short of 0.7: the tracker reads a closed right eye lower than a
-    # closed left one, on a mirrored image too)
+    # the right eye's blink falls short of 0.7 (0.60): the tracker drops its iris points under the
+    # closed lids and holds the right lid a little high, and its model scores a right eye below
+    # the same eye as a left one)
     sc = s["tracker_scores_at_peak"]
     assert sc["mouthSmileLeft"] >= 0.7 and sc["mouthSmileRight"] >= 0.7 and sc["jawOpen"] >= 0.7
     assert sc["eyeBlinkLeft"] >= 0.65 and sc["eyeBlinkRight"] >= 0.55
