@@ -9,6 +9,7 @@ import importlib
 import sys
 
 from ez3d.commands import COMMANDS
+from ez3d.shared.bus import BindError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,6 +35,9 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         return 130
+    except BindError as e:              # a port taken: one clear line, exit 2 (`ez3d up` retries)
+        print(f"ez3d {argv[0] if argv else ''}: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -29,6 +29,23 @@ def context() -> zmq.Context:
     return zmq.Context.instance()
 
 
+class BindError(OSError):
+    """A service cannot listen where its settings say (the port is taken, the address is not
+    this host's): the message names the endpoint and what to do."""
+
+
+def bind(sock: zmq.Socket, endpoint: str, what: str) -> None:
+    """``sock.bind(endpoint)``, a :class:`BindError` with a clear message when it cannot."""
+    try:
+        sock.bind(endpoint)
+    except zmq.ZMQError as e:
+        hint = ("another ez3d process (or another program) holds it: stop it, or choose another port "
+                "(`ez3d config show` lists the ports and their flags and EZ3D_… variables)"
+                if e.errno == zmq.EADDRINUSE else "check the bind address and port settings")
+        reason = str(e.strerror).split(" (addr=")[0]
+        raise BindError(f"cannot listen on {endpoint} ({what}): {reason}; {hint}") from None
+
+
 def apply_curve(sock: zmq.Socket, curve: dict | None, server: bool) -> None:
     """Configure CURVE on ``sock``: ``{"public", "secret"}`` for a server,
     ``{"public", "secret", "server_public"}`` for a client (see :mod:`ez3d.shared.keys`).
@@ -62,7 +79,14 @@ class Publisher:
         self._sock.setsockopt(zmq.SNDHWM, hwm)
         self._sock.setsockopt(zmq.LINGER, 0)
         apply_curve(self._sock, curve, server=not connect)
-        (self._sock.connect if connect else self._sock.bind)(endpoint)
+        if connect:
+            self._sock.connect(endpoint)
+        else:
+            try:
+                bind(self._sock, endpoint, f"{src}'s publisher")
+            except BindError:
+                self._sock.close(0)
+                raise
         self._seq: dict[str, int] = {}
         self._last_send = 0.0
         self.sent = Counters()
@@ -212,8 +236,8 @@ class Responder:
         sock.setsockopt(zmq.LINGER, 0)
         apply_curve(sock, self._curve, server=True)
         try:
-            sock.bind(self.endpoint)
-        except zmq.ZMQError as e:
+            bind(sock, self.endpoint, "side channel: snapshots, clock, status")
+        except BindError as e:
             self.error = e
             self._ready.set()
             sock.close(0)

@@ -40,13 +40,13 @@ import os
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import Any, Callable
 
 import cv2
 import numpy as np
 
 from ez3d.shared import calibfile, keys, topics as T
-from ez3d.shared.bus import Publisher, Responder, Subscriber
+from ez3d.shared.bus import BindError, Publisher, Responder, Subscriber
 from ez3d.shared.calibfile import CalibrationError, StereoCalibration
 from ez3d.shared.codec import decode_image
 from ez3d.shared.metrics import Counters, RateMeter, Window
@@ -96,6 +96,8 @@ class SolverService:
         self.stop_event = threading.Event()
         self.ready = threading.Event()
         self.error: str | None = None
+        self.fatal = False                 # the bus loop could not start (main exits with 2)
+        self.on_fatal: Callable[[], None] = lambda: None
         self._pipeline: StereoPipeline | None = None
         self._trackers = ()
         self._decode_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="decode")
@@ -440,16 +442,6 @@ class SolverService:
     def run(self) -> None:
         s = self.s
         try:
-            with ThreadPoolExecutor(2, thread_name_prefix="tracker-init") as pool:   # both at once
-                left_f, right_f = pool.submit(self.tracker_factory, "left"), pool.submit(self.tracker_factory, "right")
-                left_tr, right_tr = left_f.result(), right_f.result()
-        except Exception as e:
-            self.error = f"tracker: {e}"
-            log.error("cannot start the trackers: %s", e)
-            self.ready.set()
-            return
-        self._trackers = (left_tr, right_tr)
-        try:
             server = keys.server_options(s, "solver")      # the authenticator runs before any bind
             client = keys.client_options(s, "solver", "capture")
         except keys.KeysError as e:
@@ -457,14 +449,33 @@ class SolverService:
             log.error("%s", e)
             self.ready.set()
             return
-        sub = Subscriber(s.frames_connect, [T.FRAME_STEREO], hwm=2, curve=client, exact=True)
-        pub = Publisher(s.solver_bind, "solver", curve=server)
-        resp = Responder(s.snapshot_bind, {"snapshot": lambda req: self.snapshot()}, curve=server)
+        try:                 # a solver that cannot publish is no solver: say why and exit (2)
+            pub = Publisher(s.solver_bind, "solver", curve=server)
+            resp = Responder(s.snapshot_bind, {"snapshot": lambda req: self.snapshot()}, curve=server)
+            try:
+                resp.start()
+            except BindError:
+                pub.close()
+                raise
+        except BindError as e:
+            self.error, self.fatal = str(e), True
+            log.error("%s", e)
+            self.ready.set()
+            self.on_fatal()
+            return
         try:
-            resp.start()
+            with ThreadPoolExecutor(2, thread_name_prefix="tracker-init") as pool:   # both at once
+                left_f, right_f = pool.submit(self.tracker_factory, "left"), pool.submit(self.tracker_factory, "right")
+                left_tr, right_tr = left_f.result(), right_f.result()
         except Exception as e:
-            self.error = f"snapshot port: {e}"
-            log.error("cannot bind %s: %s", s.snapshot_bind, e)
+            self.error = f"tracker: {e}"
+            log.error("cannot start the trackers: %s", e)
+            resp.stop()
+            pub.close()
+            self.ready.set()
+            return
+        self._trackers = (left_tr, right_tr)
+        sub = Subscriber(s.frames_connect, [T.FRAME_STEREO], hwm=2, curve=client, exact=True)
         self._sub = sub
         with self._lock:
             self._pipeline = StereoPipeline((left_tr, right_tr), self.calib or calibfile.ideal_rig(), self.bank,
@@ -574,7 +585,10 @@ def main(settings: SolverSettings) -> int:
     config = uvicorn.Config(app, host=settings.bind, port=settings.rest_port, log_level="warning",
                             lifespan="on", ws="none", access_log=False)
     server = uvicorn.Server(config)
+    svc.on_fatal = lambda: setattr(server, "should_exit", True)
     log.info("solver: frames from %s, results on %s, REST http://%s:%d", settings.frames_connect,
              settings.solver_bind, settings.bind, settings.rest_port)
     server.run()
+    if svc.fatal:
+        return 2
     return 0 if svc.error is None else 1

@@ -31,6 +31,7 @@ from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
 from ez3d.shared import httpguard, keys
+from ez3d.shared.bus import BindError
 from ez3d.shared.settings import WebSettings
 
 from . import avatars as avatars_mod
@@ -146,7 +147,13 @@ def listening_socket(host: str, port: int) -> socket.socket:
     s = socket.socket(fam, socket.SOCK_STREAM)
     s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER)
-    s.bind((host, port))
+    try:
+        s.bind((host, port))
+    except OSError as e:
+        s.close()
+        raise BindError(f"cannot listen on http://{host}:{port} (web): {e.strerror}; another ez3d web "
+                        "(or another program) holds it: stop it, or choose another port (--web-port, "
+                        "EZ3D_WEB_PORT)") from None
     s.listen(2048)
     s.set_inheritable(True)
     return s
