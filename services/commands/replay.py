@@ -30,9 +30,8 @@ def run(args) -> int:
     if not p.is_file():
         try:
             p = takes.TakeStore(s.data_dir / "takes").path(args.take)
-        except takes.TakeError as e:
-            log.error("%s: %s", args.take, e)
-            return 2
+        except takes.TakeError:          # not a name either: a path that does not exist
+            pass
     if not p.is_file():
         log.error("no take %s (neither a file nor a take in %s)", args.take, s.data_dir / "takes")
         return 2

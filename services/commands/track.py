@@ -11,7 +11,9 @@ sequence. Without ``--json``: one summary line per frame.
 """
 from __future__ import annotations
 
+import glob
 import json
+import os
 import sys
 
 from ._common import add_common, settings_from
@@ -37,6 +39,10 @@ def run(args) -> int:
     from ez3d.solver.tracking import FaceTracker
 
     settings_from(S.SolverSettings, args)
+    missing = [p for p in args.paths if not os.path.exists(p) and not glob.glob(p)]
+    if missing:
+        print(f"ez3d track: no such file or folder, and no file matches: {', '.join(missing)}", file=sys.stderr)
+        return 2
     try:
         tracker = FaceTracker(args.tracker_model, "track")
     except ModelError as e:
