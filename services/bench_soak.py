@@ -37,6 +37,8 @@ import urllib.request
 from collections import deque
 from pathlib import Path
 
+from ez3d.shared.procs import stop_group
+
 TOKEN = "soak-" + base64.urlsafe_b64encode(os.urandom(12)).decode()
 FLOW_GAP_S = 0.5
 STALL_S = 5.0
@@ -149,13 +151,7 @@ class Show:
                                      stderr=subprocess.STDOUT, start_new_session=True)
 
     def stop(self) -> None:
-        if self.proc and self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGINT)
-            try:
-                self.proc.wait(20)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(5)
+        stop_group([self.proc], 20)
         self.log.close()
 
     def http(self, method: str, url: str, body: bytes | None = None, token: bool = True, timeout: float = 5.0):

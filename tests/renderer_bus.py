@@ -85,13 +85,5 @@ class BusSolver:
 
 def stop_process(proc, seconds: float = 10) -> None:
     """SIGINT a process started in its own session (``start_new_session=True``), then SIGKILL."""
-    import os
-    import signal
-    import subprocess
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(seconds)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5)
+    from ez3d.shared.procs import stop_group
+    stop_group(proc, seconds)

@@ -29,6 +29,8 @@ import time
 import urllib.request
 from pathlib import Path
 
+from ez3d.shared.procs import stop_group
+
 
 def add_arguments(p) -> None:
     p.add_argument("--fps", default="30,60", help="capture rates to try, comma-separated (default 30,60)")
@@ -155,17 +157,7 @@ def run_phase(fps: float, seconds: float, warmup: float, source: str | None, siz
             f"p99 {out['latency_ms']['p99']} ms")
         return out
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                try:
-                    os.killpg(p.pid, 2)
-                except ProcessLookupError:
-                    pass
-        for p in procs.values():
-            try:
-                p.wait(15)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, 9)
+        stop_group(procs.values(), 15)
         shutil.rmtree(tmp, ignore_errors=True)          # logs and data of the run (tails quoted on failure)
 
 

@@ -6,12 +6,13 @@ are not allowed."""
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import uuid
 
 import pytest
+
+from ez3d.shared.procs import stop_group
 
 from ..conftest import ROOT, needs_model, wait_for
 
@@ -121,12 +122,5 @@ def test_weights_cross_from_the_operator_host_to_the_audience_and_projector_host
         assert len(pngs) == 90
         assert desk.returncode == 0
     finally:
-        for p in procs + [locals().get("desk")]:
-            if p is not None and p.poll() is None:
-                os.killpg(p.pid, signal.SIGINT)
-        for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
+        stop_group(procs + [locals().get("desk")], 10)
         log.close()

@@ -4,13 +4,14 @@ its size at every distance (the thesis' Table 4.4); `ez3d capture` streams it li
 truth, and the photo source still works."""
 import json
 import os
-import signal
 import subprocess
 import time
 
 import cv2
 import numpy as np
 import pytest
+
+from ez3d.shared.procs import stop_group
 
 from ..conftest import ez3d_cmd, free_port, needs_model
 
@@ -126,13 +127,7 @@ def _capture(args, port, tmp_path):
 
 
 def _stop(proc):
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(5)
+    stop_group(proc, 15)
 
 
 def test_live_capture_streams_the_performer_with_its_truth(tmp_path):

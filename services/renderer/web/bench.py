@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ez3d.shared.procs import stop_group
+
 NGINX_CONF = """
 worker_processes 1;
 error_log {prefix}/error.log warn;
@@ -207,16 +209,8 @@ def run(servers: int = 1, clients: int = 200, rate: float = 60.0, seconds: float
             c.join(10)
     finally:
         stop.set()
-        for w in webs:
-            if w.poll() is None:
-                os.killpg(w.pid, signal.SIGINT)
-        if proxy is not None and proxy.poll() is None:
-            os.killpg(proxy.pid, signal.SIGQUIT)
-        for w in webs:
-            try:
-                w.wait(10)
-            except subprocess.TimeoutExpired:
-                os.killpg(w.pid, signal.SIGKILL)
+        stop_group(webs, 10)
+        stop_group([proxy], 10, signal.SIGQUIT)         # nginx: graceful shutdown
         pub.join(2)
     lat = np.concatenate([np.asarray(r["lat"], float) for r in results]) if results else np.zeros(0)
     connected = sum(r["connected"] for r in results)
