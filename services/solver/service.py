@@ -88,6 +88,7 @@ class SolverService:
         self.calib: StereoCalibration | None = None
         self.calib_source = "none"
         self.calib_restored = False      # calib is the one saved over REST in an earlier run
+        self._set_aside: tuple[StereoCalibration, str] | None = None   # that one, while an exact rig outranks it
         self.calib_id: str | None = None
         self.latest: FrameResult | None = None
         self.latest_frame = -1
@@ -116,12 +117,21 @@ class SolverService:
         REST in an earlier run (an exact rig advertised by the capture outranks it)."""
         with self._lock:
             self.calib, self.calib_source, self.calib_restored = calib, source, restored
+            if not source.startswith("capture"):
+                self._set_aside = None
             if self._pipeline is not None:
                 self._pipeline.set_calibration(calib)
         log.info("calibration in force: %s (baseline %.1f cm)", source, calib.baseline_cm)
 
     def _adopt_capture_calibration(self, header: dict) -> None:
         cid = header.get("calib_id")
+        if self._set_aside is not None and self.calib_source.startswith("capture") \
+                and not (cid and header.get("calib_exact")):
+            calib, source = self._set_aside     # the exact rig that outranked it is gone (cameras again)
+            log.warning("the capture no longer renders through an exact rig: back to %s", source)
+            self.calib_id = None
+            self.load_calibration(calib, source, restored=True)
+            return
         if not cid or cid == self.calib_id or "calib" not in header:
             return
         if self.calib_source.startswith(("file", "rest")):
@@ -132,6 +142,9 @@ class SolverService:
                 return
             log.warning("the capture renders through its own exact rig %s: the calibration restored "
                         "from %s is set aside", cid, self.calib_source)
+            set_aside = (self.calib, self.calib_source)
+        else:
+            set_aside = self._set_aside
         try:
             calib = StereoCalibration.from_dict(header["calib"], "capture's calibration")
         except CalibrationError as e:
@@ -140,6 +153,7 @@ class SolverService:
             return
         self.calib_id = cid
         self.load_calibration(calib, "capture (synthetic rig)")
+        self._set_aside = set_aside
         try:                              # a restarted solver finds the rig at once (see step)
             calibfile.save(self._rig_cache(cid), calib)
         except (OSError, ValueError) as e:

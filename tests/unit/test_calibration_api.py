@@ -104,6 +104,14 @@ def test_an_exact_capture_rig_outranks_only_a_restored_calibration(tmp_path):
     svc2._adopt_capture_calibration(exact)
     assert svc2.calib.baseline_cm == pytest.approx(18.0, rel=1e-3) and svc2.calib_source == "capture (synthetic rig)"
     assert not svc2.calib_restored
+    svc2._adopt_capture_calibration({"calib_id": "perf", "calib_exact": True})   # between two calib copies
+    assert svc2.calib.baseline_cm == pytest.approx(18.0, rel=1e-3)
+    svc2._adopt_capture_calibration({"frame": 1})                  # cameras again: no rig advertised
+    assert svc2.calib.baseline_cm == pytest.approx(12.0, rel=1e-3) and svc2.calib_restored
+    svc2._adopt_capture_calibration(exact)                         # the performer once more
+    assert svc2.calib.baseline_cm == pytest.approx(18.0, rel=1e-3)
+    svc2._adopt_capture_calibration({"calib_id": "cams", "calib": synthetic.rig(baseline=9.0).to_dict()})
+    assert svc2.calib.baseline_cm == pytest.approx(12.0, rel=1e-3)   # an estimate: the restored one
     named = calibfile.save(tmp_path / "named.json", synthetic.rig(baseline=20.0))
     c3, svc3 = make_client(tmp_path, calib=str(named))
     svc3._adopt_capture_calibration(exact)
