@@ -126,17 +126,13 @@ def _capture(args, port, tmp_path):
                             start_new_session=True, env={**os.environ, "EZ3D_DATA_DIR": str(tmp_path / "data")})
 
 
-def _stop(proc):
-    stop_group(proc, 15)
-
-
 def test_live_capture_streams_the_performer_with_its_truth(tmp_path):
     port = free_port()
     proc = _capture(["--effects", "drop=0.25,seed=3"], port, tmp_path)
     try:
         msgs, decode_image = _frames_from(port, 40)
     finally:
-        _stop(proc)
+        stop_group(proc, 15)
     assert len(msgs) >= 40, (tmp_path / f"capture-{port}.log").read_text()[-600:]
     assert proc.returncode == 0
     h = msgs[-1].header
@@ -156,5 +152,5 @@ def test_photo_source_still_works(tmp_path):
     try:
         msgs, _ = _frames_from(port, 10)
     finally:
-        _stop(proc)
+        stop_group(proc, 15)
     assert len(msgs) >= 10 and "truth" not in msgs[-1].header

@@ -178,15 +178,8 @@ class _Doc:
 
 
 def _load_doc(p: Path) -> _Doc:
-    from .loader import AvatarError
-    try:
-        size = p.stat().st_size
-    except OSError as e:
-        raise AvatarError(f"{p}: cannot read ({e.strerror})") from None
-    if size > MAX_GLB_BYTES:
-        raise AvatarError(f"{p}: {size} bytes is larger than the {MAX_GLB_BYTES >> 20} MiB limit")
-    data = p.read_bytes()
-    return parse(data, str(p), p.parent)
+    from .loader import read_bounded
+    return parse(read_bounded(p, MAX_GLB_BYTES), str(p), p.parent)
 
 
 def parse(data: bytes, where: str = "glb", folder: Path | None = None) -> _Doc:

@@ -13,6 +13,17 @@ class AvatarError(ValueError):
     """An avatar file or folder that cannot be used; the message names the file."""
 
 
+def read_bounded(p: Path, limit: int, what: str = "") -> bytes:
+    """The bytes of ``p``, refused (:class:`AvatarError`) when unreadable or over ``limit``."""
+    try:
+        size = p.stat().st_size
+    except OSError as e:
+        raise AvatarError(f"{p}: cannot read ({e.strerror})") from None
+    if size > limit:
+        raise AvatarError(f"{p}: {size} bytes is larger than the {limit >> 20} MiB limit{what}")
+    return p.read_bytes()
+
+
 def load_avatar(path: str | Path | None = None, neutral: str | None = None,
                 cache_dir: str | Path | None = None) -> Avatar:
     """The avatar at ``path``: ``None``/``"default"`` is EZ3D's own head, a folder a pose set

@@ -72,13 +72,8 @@ def _error(msg: str):
 
 
 def _read_bytes(p: Path) -> bytes:
-    try:
-        size = p.stat().st_size
-    except OSError as e:
-        raise _error(f"{p}: cannot read ({e.strerror})") from None
-    if size > MAX_OBJ_BYTES:
-        raise _error(f"{p}: {size} bytes is larger than the {MAX_OBJ_BYTES >> 20} MiB limit for one OBJ")
-    return p.read_bytes()
+    from .loader import read_bounded
+    return read_bounded(p, MAX_OBJ_BYTES, " for one OBJ")
 
 
 def _parse_vertices(p: Path, lines: list[bytes]) -> np.ndarray:
