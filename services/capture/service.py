@@ -198,7 +198,9 @@ def main(settings: CaptureSettings) -> int:
     try:
         svc.run()
     finally:
+        log.info("capture: stopping after %d pairs", svc.published)   # a slow stop shows where
         clock.stop()
         source.close()
         pub.close()
+        log.info("capture: stopped")
     return 0

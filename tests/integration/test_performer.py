@@ -134,7 +134,7 @@ def test_live_capture_streams_the_performer_with_its_truth(tmp_path):
     finally:
         stop_group(proc, 15)
     assert len(msgs) >= 40, (tmp_path / f"capture-{port}.log").read_text()[-600:]
-    assert proc.returncode == 0
+    assert proc.returncode == 0, (tmp_path / f"capture-{port}.log").read_text()[-1500:]
     h = msgs[-1].header
     assert "calib_id" in h and any("calib" in m.header for m in msgs)
     t = h["truth"]
