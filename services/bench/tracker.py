@@ -47,7 +47,8 @@ def add_arguments(p) -> None:
     p.add_argument("--source", help="a video, a folder of videos or of images, 'performer' or 'astronaut' "
                                     "(default: ../shared/data/videos if present, else the performer)")
     p.add_argument("--frames", type=int, default=300, help="frames per video at most (default 300)")
-    p.add_argument("--backend", default="litert", help="fast tracker's runtime: litert (default), openvino or openvino-bf16")
+    p.add_argument("--backend", default="auto", help="fast tracker's runtime: auto (the product's default: the mesh "
+                   "network on the faster of litert and an installed openvino), litert, openvino or openvino-bf16")
     p.add_argument("--precision",
                    help="fast tracker's network precisions, comma-separated, each run side by side against the "
                         f"same stock run: {', '.join(PRECISIONS)} (default {','.join(BENCH_PRECISIONS)} on litert, "
@@ -223,6 +224,18 @@ def runtime_name(backend: str) -> str:
     return f"{pkg} {v}{extra}"
 
 
+def _runtime_label(backend: str) -> str:
+    """What ran the mesh network; for ``auto``, what it chose and the CPU ms it measured."""
+    from ez3d.solver.core import tracker_model
+    from ez3d.solver.core.fasttrack import runtime
+
+    if backend != runtime.AUTO:
+        return runtime_name(backend)
+    chosen, cpu = runtime.fastest_backend(runtime.read_task(tracker_model.resolve()).landmarks)
+    measured = ", ".join(f"{b} {ms} ms" for b, ms in cpu.items()) or "openvino not installed"
+    return f"auto: mesh network on {runtime_name(chosen)} (measured: {measured}), the rest on litert"
+
+
 def _summary(results: list[dict], stock: dict) -> dict:
     allr = merge(results)
     fast = _timing(allr["fast_t"])
@@ -235,17 +248,18 @@ def _summary(results: list[dict], stock: dict) -> dict:
 def run(args) -> int:
     from ez3d.solver.core.fasttrack import runtime
 
-    spec = getattr(args, "precision", None) or (",".join(BENCH_PRECISIONS) if args.backend == "litert" else "float")
+    on_litert = args.backend in ("litert", runtime.AUTO)
+    spec = getattr(args, "precision", None) or (",".join(BENCH_PRECISIONS) if on_litert else "float")
     precisions = [p.strip() for p in str(spec).split(",") if p.strip()]
     try:
-        if args.backend not in runtime.BACKENDS:
-            raise ValueError(f"--backend {args.backend!r}: one of {', '.join(runtime.BACKENDS)}")
-        if args.backend != "litert" and not runtime.openvino_available():
+        if args.backend not in (runtime.AUTO, *runtime.BACKENDS):
+            raise ValueError(f"--backend {args.backend!r}: one of {', '.join((runtime.AUTO, *runtime.BACKENDS))}")
+        if not on_litert and not runtime.openvino_available():
             raise ValueError(f"--backend {args.backend}: the openvino package is not installed")
         bad = [p for p in precisions if p not in runtime.PRECISIONS]
         if bad or not precisions or len(set(precisions)) != len(precisions):
             raise ValueError(f"--precision {spec!r}: distinct names from {', '.join(runtime.PRECISIONS)}")
-        if args.backend != "litert" and precisions != ["float"]:
+        if not on_litert and precisions != ["float"]:
             raise ValueError(f"--backend {args.backend}: only --precision float")
         items = sources(args.source, max(1, args.frames))
     except ValueError as e:
@@ -264,7 +278,7 @@ def run(args) -> int:
     by_precision = {p: _summary([r[k] for r in results], stock) for k, p in enumerate(precisions)}
     from importlib.metadata import version
 
-    out = {"cpu": cpu_model(), "cores": os.cpu_count(), "runtime": runtime_name(args.backend),
+    out = {"cpu": cpu_model(), "cores": os.cpu_count(), "runtime": _runtime_label(args.backend),
            "mediapipe": version("mediapipe"), "blendshapes": not args.no_blendshapes,
            "source": args.source or (str(DEFAULT_VIDEOS) if DEFAULT_VIDEOS.is_dir() else "performer"),
            "precision": precisions[0], "stock": stock, **by_precision[precisions[0]],

@@ -5,17 +5,21 @@ The ``.task`` file is a zip: ``face_detector.tflite`` (BlazeFace short range, 1�
 (1×146×2 → 52 scores) and ``geometry_pipeline_metadata_landmarks.binarypb`` (the canonical face).
 They are read into memory once; nothing is ever downloaded.
 
-Backends: **LiteRT** (``ai-edge-litert``, XNNPACK, one thread) is the default. **OpenVINO**
-(``backend="openvino"``, fp32; its CPU plugin reads the ``.tflite`` itself) is used only when asked
-for and importable; it is not a dependency. Measured side by side on this project's 2-core Intel
-Xeon (KVM; AVX-512, AMX), one thread each, CPU time per run, median of 300 interleaved runs
-of the landmark network (256×256): LiteRT 5.2 ms, OpenVINO fp32 3.8 ms, same output to 1e-3 px;
-but a whole tracked view (crop, networks, smoothing, geometry, blendshapes) is 8.0 ms against
-7.3 ms (10 % less), and in ``ez3d bench tracker`` (the stock graph interleaved) the stock/fast
-ratio was 1.27 with OpenVINO against 1.24 with LiteRT: not clearly faster, for an unpinned
-100 MB+ extra package that must read the model from a temporary file, so LiteRT stays the
-default. OpenVINO bf16 (``"openvino-bf16"``, AMX) runs the landmark network in 2.7 ms but moves
-the mesh 0.2–0.55 px (median) away from the stock graph.
+Backends: **LiteRT** (``ai-edge-litert``, XNNPACK, one thread), a dependency. **OpenVINO**
+(``backend="openvino"``, fp32; its CPU plugin reads the ``.tflite`` itself) is an optional extra
+(``pip install -e '.[openvino]'``). The default, ``"auto"`` (:func:`fastest_backend`), runs the
+mesh network on OpenVINO only where it is installed and, timed on both, interleaved, once per
+process, takes at most :data:`AUTO_MARGIN` of LiteRT's CPU time; the detector and the int8
+blendshape network stay on LiteRT. OpenVINO's lead is largest on CPUs without AVX-512 (the 2-core
+AMD EPYC of issue 12: 10.0 against 12.9 ms).
+
+Measured side by side on this project's 2-core Intel Xeon (KVM; AVX-512, AMX), one thread each,
+CPU time per run, median of 300 interleaved runs of the landmark network (256×256): LiteRT 5.2 ms,
+OpenVINO fp32 3.8 ms (4.2 against 5.3 in a later run), same output to 1e-3 px; but a whole tracked
+view (crop, networks, smoothing, geometry, blendshapes) is 8.0 ms against 7.3 ms (10 % less), and
+in ``ez3d bench tracker`` (the stock graph interleaved) the stock/fast ratio was 1.27 with OpenVINO
+against 1.24 with LiteRT. OpenVINO bf16 (``"openvino-bf16"``, AMX) runs the landmark network in
+2.7 ms but moves the mesh 0.2–0.55 px (median) away from the stock graph.
 
 Precisions (LiteRT only; :data:`PRECISIONS`, :func:`network`): ``"float"`` runs the shipped
 networks; ``"int8-blendshapes"`` (FastTracker's default) runs the blendshape network with int8
@@ -67,6 +71,9 @@ LANDMARKS = "face_landmarks_detector.tflite"
 BLENDSHAPES = "face_blendshapes.tflite"
 GEOMETRY = "geometry_pipeline_metadata_landmarks.binarypb"
 BACKENDS = ("litert", "openvino", "openvino-bf16")
+AUTO = "auto"                  # the mesh network on whichever of litert / openvino is faster here
+AUTO_MARGIN = 0.9              # OpenVINO is chosen only at ≤ 90 % of LiteRT's CPU time
+AUTO_RUNS = 25                 # timed runs of each (after 3 warm-ups), interleaved
 # Which networks run with int8 weights (:mod:`.quantize`, derived in memory from the shipped ones)
 # at each precision, and the convolutions each keeps in float32: the blendshape network's first
 # two (they read the raw landmark coordinates: int8 there costs 3× the score error), the mesh
@@ -179,3 +186,47 @@ def open_network(content: bytes, backend: str = "litert", num_threads: int = 1):
                              "the default backend is litert")
         return OpenVINONetwork(content, num_threads, "bf16" if backend.endswith("bf16") else "f32")
     raise ValueError(f"unknown backend {backend!r} (one of {', '.join(BACKENDS)})")
+
+
+_FASTEST: dict[int, tuple[str, dict[str, float]]] = {}
+
+
+def choose(cpu_ms: dict[str, float], margin: float = AUTO_MARGIN) -> str:
+    """The backend to run on from each one's median CPU ms: OpenVINO only when it takes at most
+    ``margin`` of LiteRT's time (it costs a temporary model file and 100 MB+ of package)."""
+    ov = cpu_ms.get("openvino")
+    if ov is not None and "litert" in cpu_ms and ov <= margin * cpu_ms["litert"]:
+        return "openvino"
+    return "litert"
+
+
+def fastest_backend(content: bytes, runs: int = AUTO_RUNS) -> tuple[str, dict[str, float]]:
+    """(backend, median CPU ms of one run on each) for network ``content``, measured once per
+    process: LiteRT alone when OpenVINO is not installed (or fails to load the network)."""
+    key = hash(content)
+    if key in _FASTEST:
+        return _FASTEST[key]
+    if not openvino_available():
+        _FASTEST[key] = ("litert", {})
+        return _FASTEST[key]
+    import time
+
+    try:
+        nets = {b: open_network(content, b) for b in ("litert", "openvino")}
+    except Exception as e:      # noqa: BLE001 — a broken optional runtime must not stop the tracker
+        import logging
+
+        logging.getLogger(__name__).warning("openvino cannot run the network (%s): litert", e)
+        _FASTEST[key] = ("litert", {})
+        return _FASTEST[key]
+    x = np.zeros(next(iter(nets.values())).input_shape, np.float32) + 0.5
+    times: dict[str, list[float]] = {b: [] for b in nets}
+    for i in range(runs + 3):
+        for b, net in nets.items():
+            c = time.process_time()
+            net.run(x)
+            if i >= 3:
+                times[b].append((time.process_time() - c) * 1e3)
+    cpu = {b: round(float(np.median(v)), 3) for b, v in times.items()}
+    _FASTEST[key] = (choose(cpu), cpu)
+    return _FASTEST[key]

@@ -75,9 +75,11 @@ class FastTracker(FaceTracker):
     """One camera's tracker on the ``.task``'s own networks (LiteRT by default).
 
     Parameters as :class:`ez3d.solver.core.tracking.FaceTracker`, plus ``blendshapes`` (True, False or
-    a set of names), ``backend`` (``"litert"``, or ``"openvino"`` / ``"openvino-bf16"`` when
-    OpenVINO is installed, with ``precision="float"`` only) and ``precision`` (one of
-    ``runtime.PRECISIONS``; None: :data:`DEFAULT_PRECISION` on LiteRT, ``"float"`` on OpenVINO).
+    a set of names), ``backend`` (``"auto"``: the mesh network on the faster of LiteRT and an
+    installed OpenVINO, the rest on LiteRT (:func:`.runtime.fastest_backend`); ``"litert"``; or
+    ``"openvino"`` / ``"openvino-bf16"`` for all three networks, with ``precision="float"`` only)
+    and ``precision`` (one of ``runtime.PRECISIONS``; None: :data:`DEFAULT_PRECISION` on LiteRT,
+    ``"float"`` on OpenVINO).
     A subclass so that ``status()``, the loss bookkeeping and the context manager are
     FaceTracker's own; it never builds a MediaPipe landmarker (``__init__`` does not
     call FaceTracker's). ``takes_roi_hint`` tells the pipeline that ``predict`` accepts a hint.
@@ -87,19 +89,26 @@ class FastTracker(FaceTracker):
 
     def __init__(self, model=None, name: str = "cam", min_confidence: float = 0.5,
                  min_quality: float = 0.5, reinit_after: int = 15, blendshapes=True,
-                 backend: str = "litert", precision: str | None = None):
+                 backend: str = runtime.AUTO, precision: str | None = None):
         self._start(model, name, min_quality, reinit_after)
         self.min_confidence = min_confidence
-        self.backend = backend
+        files = runtime.read_task(self.model_path)
+        auto = backend == runtime.AUTO
+        others = "litert" if auto else backend        # the detector's and the blendshapes' runtime
         if precision is None:
-            precision = _default_precision(backend, name)
+            precision = _default_precision(others, name)
         if precision not in runtime.PRECISIONS:
             raise ValueError(f"unknown precision {precision!r} (one of {', '.join(runtime.PRECISIONS)})")
-        if precision != "float" and backend != "litert":
+        if precision != "float" and others != "litert":
             raise ValueError(f"precision {precision!r} runs on the litert backend only")
-        files = runtime.read_task(self.model_path)
+        self.backend_cpu_ms: dict[str, float] = {}     # what "auto" measured, for status()
+        if auto and precision != "int8":              # an int8 mesh network runs on LiteRT only
+            backend, self.backend_cpu_ms = runtime.fastest_backend(files.landmarks)
+        elif auto:
+            backend = "litert"
+        self.backend = backend                        # the mesh network's runtime
         self.precision = precision
-        self._detector = FaceDetector(runtime.open_network(files.detector, backend), min_confidence)
+        self._detector = FaceDetector(runtime.open_network(files.detector, others), min_confidence)
         self._mesh_net = runtime.open_network(runtime.network(files, "landmarks", precision), backend)
         self._wanted: frozenset[str] | None = None
         if blendshapes is True:
@@ -109,7 +118,7 @@ class FastTracker(FaceTracker):
         else:
             self._wanted = frozenset(blendshapes)
             wants = bool(self._wanted)
-        self._blend_net = (runtime.open_network(runtime.network(files, "blendshapes", precision), backend)
+        self._blend_net = (runtime.open_network(runtime.network(files, "blendshapes", precision), others)
                            if wants else None)
         self._face = G.parse_metadata(files.geometry)
         self._mesh_in = np.empty((1, MESH_INPUT, MESH_INPUT, 3), np.float32)
@@ -120,6 +129,10 @@ class FastTracker(FaceTracker):
         self._closed = False
 
     # -- state -------------------------------------------------------------------------------
+    def status(self) -> dict:
+        """FaceTracker's status, plus the mesh network's runtime and what ``auto`` measured."""
+        return {**super().status(), "runtime": self.backend, "runtime_cpu_ms": self.backend_cpu_ms}
+
     def _forget(self) -> None:
         self._roi = None
         self._smoother.reset()

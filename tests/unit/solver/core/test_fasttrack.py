@@ -260,6 +260,32 @@ def test_the_task_holds_the_three_networks(model_files):
             runtime.open_network(model_files.detector, "openvino")
 
 
+
+def test_auto_takes_openvino_only_by_a_clear_margin():
+    from ez3d.solver.core.fasttrack import runtime
+
+    assert runtime.choose({"litert": 12.9, "openvino": 10.0}) == "openvino"      # the EPYC's figures
+    assert runtime.choose({"litert": 5.0, "openvino": 4.6}) == "litert"         # 8 % is not enough
+    assert runtime.choose({"litert": 5.0}) == "litert"
+    assert runtime.choose({}) == "litert"
+
+
+@needs_model
+def test_auto_measures_once_per_process_and_openvino_gives_litert_s_mesh(model_files):
+    from ez3d.solver.core.fasttrack import runtime
+
+    chosen, cpu = runtime.fastest_backend(model_files.landmarks)
+    assert runtime.fastest_backend(model_files.landmarks) == (chosen, cpu)       # cached, not re-timed
+    if not runtime.openvino_available():
+        assert (chosen, cpu) == ("litert", {})
+        pytest.skip("openvino is not installed: auto is LiteRT (the measuring and agreement need it)")
+    assert set(cpu) == {"litert", "openvino"} and all(v > 0 for v in cpu.values())
+    assert chosen == runtime.choose(cpu)
+    x = np.random.default_rng(3).random((1, 256, 256, 3), np.float32)
+    lite, ov = (runtime.open_network(model_files.landmarks, b).run(x) for b in ("litert", "openvino"))
+    assert len(lite) == len(ov)
+    for a, b in zip(lite, ov):       # the mesh in crop pixels, presence flag: ≤ 0.00045 measured here
+        assert a.shape == b.shape and float(np.abs(a - b).max()) < 5e-3
 # -- int8 networks derived from the shipped ones -----------------------------------------------
 # The derived networks' bytes depend on the flatbuffers and schema versions installed (not pinned
 # exactly), so no stored digest is compared: the derivation is checked to be deterministic, its

@@ -141,7 +141,9 @@ def test_a_black_image_is_no_face_and_bad_times_are_tolerated():
     with _fast() as t:
         r = t.predict(np.zeros((240, 320, 3), np.uint8), float("nan"))
         assert not r.ok and r.reason == "no face" and t.lost_frames == 1
-        assert t.status() == {"quality": 0.0, "lost_frames": 1, "resets": 0}
+        st = t.status()
+        assert {k: st[k] for k in ("quality", "lost_frames", "resets")} == {"quality": 0.0, "lost_frames": 1, "resets": 0}
+        assert st["runtime"] in ("litert", "openvino"), st     # the mesh network's, chosen by "auto"
         assert t.predict(builtin_photo(), None).ok
 
 
