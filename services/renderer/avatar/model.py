@@ -18,8 +18,9 @@ import numpy as np
 
 from ez3d.shared.names import canonical
 
+from .vrm_look import LOOKS, expression_weights, eye_rotations, gaze
 from .vrm_presets import preset_weights
-from .vrm_rules import TARGET_GROUP, active, apply_rules
+from .vrm_rules import TARGET_GROUP, active, ruled_with_factors
 
 
 @dataclass
@@ -111,7 +112,12 @@ class WeightMap:
     ARKit-named shapes (``meta["weights_via"] == "vrm_presets"``) gets its preset expressions'
     weights from the ARKit ones through :func:`~.vrm_presets.preset_weights`. A VRM model's
     weights are clamped to [0, 1] and follow its expressions' ``isBinary`` and override rules
-    (:func:`~.vrm_rules.apply_rules`).
+    (:func:`~.vrm_rules.apply_rules`). A VRM model with a ``lookAt`` (and no ARKit-named
+    eyeLook* shapes moving its eyes already) looks where the eyeLook* weights say
+    (:mod:`.vrm_look`): its look expressions get the range maps' weights, or :attr:`eyes` holds
+    its eye bones' rotations for the frame (``None`` otherwise). Where rules or material binds
+    need them, :attr:`expressions` holds every expression's weight after the rules, by name
+    (an expression without morph binds included).
     """
 
     def __init__(self, avatar: Avatar):
@@ -126,23 +132,45 @@ class WeightMap:
         self._vrm = bool(vrm)
         rules = vrm.get("expressions") or {}
         self._rules = rules if active(rules) else None
-        self._ruled = [(n, i) for i, n in enumerate(avatar.shape_names) if n in rules or n in TARGET_GROUP]
+        shape_at = {n: i for i, n in enumerate(avatar.shape_names)}
+        # every expression (and look preset shape): its shape, or the weight's name when it has none
+        self._named = [(n, shape_at.get(n), canonical(n) or n) for n in {**rules, **dict.fromkeys(
+            n for n in avatar.shape_names if n in TARGET_GROUP)}]
+        self._all = bool(vrm.get("material_binds"))         # every expression's weight is wanted
+        look = vrm.get("lookAt")
+        synced = any((canonical(n) or "").startswith("eyeLook") for n in avatar.shape_names)
+        self._look = look if look and not synced else None
+        self.eyes: tuple[np.ndarray, np.ndarray] | None = None
+        self.expressions: dict[str, float] = {}
 
     def __call__(self, weights: dict[str, float], out: np.ndarray | None = None) -> np.ndarray:
         w = np.zeros(self.n, np.float32) if out is None else out
         if out is not None:
             w[:] = 0.0
-        if self._presets:
-            weights = {**weights, **preset_weights(weights)}
+        look = self._look
+        if self._presets or look:
+            presets = preset_weights(weights)
+            if look:
+                yaw, pitch = gaze(presets)
+                presets.update(expression_weights(yaw, pitch, look) if look["type"] == "expression"
+                               else dict.fromkeys(LOOKS, 0.0))
+            weights = {**weights, **presets} if self._presets else {**weights, **{n: presets[n] for n in LOOKS}}
         for name, value in weights.items():
             for i in self._index.get(name, ()):
                 w[i] = value
+        f = 1.0
         if self._vrm:
             np.clip(w, 0.0, 1.0, out=w)
-            if self._rules is not None:
-                ruled = apply_rules({n: float(w[i]) for n, i in self._ruled}, self._rules)
-                for n, i in self._ruled:
-                    w[i] = ruled[n]
+            if self._rules is not None or self._all:
+                raw = {n: float(w[i]) if i is not None else float(weights.get(key, 0.0)) for n, i, key in self._named}
+                ruled, fs = ruled_with_factors(raw, self._rules or {})
+                for n, i, _ in self._named:
+                    if i is not None:
+                        w[i] = ruled[n]
+                self.expressions = ruled
+                f = fs["overrideLookAt"]
+        if look and look["type"] == "bone":
+            self.eyes = eye_rotations(f * yaw, f * pitch, look)
         return w
 
     def knows(self, name: str) -> bool:

@@ -238,7 +238,7 @@ def vrm0_extension(names: list[str], bones: dict[str, int], name: str, version: 
     groups = [group(PRESETS[p].vrm0 or "Neutral", TO_VRM0[p], _binds(names, PRESETS[p].binds))
               for p in PRESETS if p in TO_VRM0]
     groups += [group(n, "unknown", [(i, 1.0)]) for i, n in enumerate(names) if n not in PRESETS]
-    degree = {"curve": [0, 0, 0, 1, 1, 1, 1, 0], "xRange": 90, "yRange": 10}
+    degree = {"curve": [0, 0, 0, 1, 1, 1, 1, 0], "xRange": 90, "yRange": 1}     # BlendShape: a weight
     return {
         "exporterVersion": f"ez3d-{version}", "specVersion": "0.0",
         "meta": _meta0(name, version),

@@ -9,6 +9,8 @@ instead of the whole model turning about :func:`~ez3d.renderer.pose.pivot`:
   rotation (the same axis, that fraction of the angle);
 - vertices under the head turn about the neck that way, then about the (turned) head bone by
   the rest, so that they turn by exactly the head pose's rotation;
+- vertices under the ``leftEye`` / ``rightEye`` bones turn with the head, then about their
+  eye bone by the eye's lookAt rotation (:mod:`.vrm_look`, ``type: bone``);
 - every other vertex (a body) stays, and the head translation moves everything.
 
 VRM's rest pose has no bone rotation (1.0 requires it; the 0.x files EZ3D writes and reads the
@@ -46,16 +48,23 @@ def subtree(doc: dict, root: int) -> set[int]:
     return out
 
 
+GROUPS = ("body", "neck", "head", "leftEye", "rightEye")      # a vertex's group: its index here
+
+
 def bone_group(doc: dict, bones: dict[str, int]):
-    """A function ``node -> 2 (under the head bone) | 1 (under the neck) | 0``."""
-    head = subtree(doc, bones["head"]) if "head" in bones else set()
-    neck = subtree(doc, bones["neck"]) if "neck" in bones else set()
-    return lambda node: 2 if node in head else (1 if node in neck else 0)
+    """A function ``node -> group``: the index in :data:`GROUPS` of the deepest of those bones
+    the node hangs under (0: none)."""
+    trees = [(g, subtree(doc, bones[b])) for g, b in reversed(list(enumerate(GROUPS))) if g and b in bones]
+
+    def group(node: int) -> int:
+        return next((g for g, tree in trees if node in tree), 0)
+    return group
 
 
 def head_parts(ranges: list[tuple[int, int, int]], world: dict, bones: dict[str, int], scale) -> dict | None:
     """The ``meta["vrm"]["head"]`` entry: ``{"ranges": [[start, end, group]], "neck": [x, y, z]
-    | None, "head": [x, y, z]}`` (cm, avatar axes; ``scale`` turns metres into them), or
+    | None, "head": [x, y, z], "leftEye": ..., "rightEye": ...}`` (cm, avatar axes; ``scale``
+    turns metres into them; an eye only where a vertex hangs on it), or
     ``None`` when no vertex hangs on the head or neck bone (the whole model turns)."""
     ranges = [[int(s), int(e), int(g)] for s, e, g in ranges if g and e > s]
     if not ranges or "head" not in bones or bones["head"] not in world:
@@ -63,11 +72,15 @@ def head_parts(ranges: list[tuple[int, int, int]], world: dict, bones: dict[str,
 
     def at(b):
         return [float(v) for v in world[bones[b]][:3, 3] * scale] if b in bones and bones[b] in world else None
-    return {"ranges": ranges, "neck": at("neck"), "head": at("head")}
+    out = {"ranges": ranges, "neck": at("neck"), "head": at("head")}
+    for g, eye in ((3, "leftEye"), (4, "rightEye")):
+        if any(k == g for _, _, k in ranges):
+            out[eye] = at(eye)
+    return out
 
 
 def vertex_groups(parts: dict, n: int) -> np.ndarray:
-    """``(n,) float32``: each vertex's group (0 body, 1 neck, 2 head) from ``parts["ranges"]``."""
+    """``(n,) float32``: each vertex's group (:data:`GROUPS`) from ``parts["ranges"]``."""
     g = np.zeros(n, np.float32)
     for s, e, k in parts["ranges"]:
         g[s:e] = k
@@ -102,8 +115,10 @@ def _about(R: np.ndarray, p) -> np.ndarray:
     return m
 
 
-def bone_matrices(R: np.ndarray, t: np.ndarray, parts: dict, share: float = NECK_SHARE) -> np.ndarray:
-    """``(3, 4, 4)`` model matrices for the body, neck and head groups (see the module)."""
+def bone_matrices(R: np.ndarray, t: np.ndarray, parts: dict, share: float = NECK_SHARE,
+                  eyes: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """``(5, 4, 4)`` model matrices for the :data:`GROUPS` (see the module); ``eyes``: the
+    left and right eye bones' rotations (none: they turn with the head)."""
     T = np.eye(4)
     T[:3, 3] = t
     head = parts["head"]
@@ -114,4 +129,8 @@ def bone_matrices(R: np.ndarray, t: np.ndarray, parts: dict, share: float = NECK
         Rn = fraction(R, share)
     N = T @ _about(Rn, neck)
     H = N @ _about(Rn.T @ R, head)
-    return np.stack([T, N, H])
+    out = [T, N, H, H, H]
+    for k, eye in ((3, "leftEye"), (4, "rightEye")):
+        if eyes is not None and parts.get(eye) is not None:
+            out[k] = H @ _about(eyes[k - 3], parts[eye])
+    return np.stack(out)

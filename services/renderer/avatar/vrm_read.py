@@ -18,9 +18,12 @@ expressions or morphs ("perfect sync") the 52 drive them one to one; otherwise t
 driven from the 52 through :mod:`.vrm_presets` (``meta["weights_via"] = "vrm_presets"``).
 Material colour and texture-transform binds are not shown (no textures are drawn);
 ``isBinary`` and the override rules are kept in ``meta["vrm"]["expressions"]`` (the
-:class:`~.model.WeightMap` applies them, :mod:`.vrm_rules`), the file's own meta object in
+:class:`~.model.WeightMap` applies them, :mod:`.vrm_rules`; a model without ARKit names is driven
+through the presets even when they bind no morph), the file's own meta object in
 ``meta["vrm"]["meta"]`` (:func:`~.loader.load_avatar` refuses what :mod:`.vrm_meta` refuses),
-and which vertices hang on the head and neck bones in ``meta["vrm"]["head"]`` (:mod:`.vrm_pose`).
+which vertices hang on the head, neck and eye bones in ``meta["vrm"]["head"]`` (:mod:`.vrm_pose`),
+and the lookAt (``type``, range maps) in ``meta["vrm"]["lookAt"]`` (:mod:`.vrm_look`: the
+eyeLook* weights drive the look expressions or turn what hangs on the eye bones).
 """
 from __future__ import annotations
 
@@ -32,6 +35,7 @@ from ez3d.shared.names import canonical
 
 from .gltf import MAX_DELTA_VALUES, MAX_GLB_BYTES, MAX_TARGETS, _Doc, parse
 from .model import Avatar
+from .vrm_look import look_spec
 from .vrm_pose import bone_group, head_parts, human_bones
 from .vrm_presets import FROM_VRM0, PRESETS
 
@@ -187,6 +191,7 @@ def avatar_from_vrm(d: _Doc, name: str, source: str) -> Avatar:
         if not parts.V:
             raise AvatarError(f"{where}: holds no mesh with triangles")
         exprs = _expressions(ext, version, d.doc)
+        look = look_spec(ext, version)
     except AvatarError:
         raise
     except (KeyError, IndexError, ValueError, TypeError, AttributeError) as e:
@@ -223,12 +228,14 @@ def avatar_from_vrm(d: _Doc, name: str, source: str) -> Avatar:
                                       "meta": ext.get("meta"),
                                       "expressions": {k: {r: v[r] for r in _RULES if r in v}
                                                       for k, v in exprs.items()}}}
+    if look is not None:
+        meta["vrm"]["lookAt"] = look
     head = head_parts(ranges, world, bones, turn)
     if head is not None:
         meta["vrm"]["head"] = head
     if parts.double_sided:
         meta["double_sided"] = True
-    if not any(canonical(s) for s in names) and any(s in PRESETS for s in names):
+    if not any(canonical(s) for s in names) and any(s in PRESETS for s in exprs):
         meta["weights_via"] = "vrm_presets"
     try:
         return Avatar(name, V, F.astype(np.uint32), names, deltas, np.concatenate(parts.C), meta=meta)

@@ -34,8 +34,9 @@ spec's sections:
    expression with ``isBinary`` "MUST be completely suppressed if the effect received is
    greater than 0.0" (any factor below 1 gives it 0).
 
-MaterialColor and TextureTransform binds follow the same weights; the desktop draws morph
-targets only.
+MaterialColor and TextureTransform binds follow the same weights. The spec says
+``overrideLookAt`` "manipulates the weight of the line of sight": the desktop scales a ``bone``
+lookAt's angles by the lookAt group's factor too (three-vrm scales the look expressions only).
 """
 from __future__ import annotations
 
@@ -88,6 +89,12 @@ def apply_rules(weights: Mapping[str, float], rules: Mapping[str, Mapping]) -> d
     >>> apply_rules({"happy": 0.6, "blink": 1.0}, {"happy": {"overrideBlink": "block"}})
     {'happy': 0.6, 'blink': 0.0}
     """
+    return ruled_with_factors(weights, rules)[0]
+
+
+def ruled_with_factors(weights: Mapping[str, float], rules: Mapping[str, Mapping]) -> tuple[dict[str, float], dict]:
+    """:func:`apply_rules`' weights and the :func:`factors` they were scaled by (the lookAt
+    group's factor also scales a ``bone`` lookAt's gaze: :mod:`.vrm_look`)."""
     out = {n: _clamp(v) for n, v in weights.items()}
     for name, r in rules.items():
         if r.get("isBinary") and name in out:
@@ -98,7 +105,7 @@ def apply_rules(weights: Mapping[str, float], rules: Mapping[str, Mapping]) -> d
         if prop is None or f[prop] >= 1.0:
             continue
         out[name] = 0.0 if (rules.get(name) or {}).get("isBinary") else v * f[prop]
-    return out
+    return out, f
 
 
 def active(rules: Mapping[str, Mapping]) -> bool:

@@ -16,7 +16,8 @@ computed per vertex rather than per pixel (:func:`shaders`), a quarter less work
 picture on a dense head.
 
 A VRM avatar whose meshes hang on its head and neck bones turns them, not the whole model, with
-the head pose (:mod:`~ez3d.renderer.avatar.vrm_pose`); other avatars turn about
+the head pose (:mod:`~ez3d.renderer.avatar.vrm_pose`), and meshes on its eye bones by its bone
+lookAt (:mod:`~ez3d.renderer.avatar.vrm_look`); other avatars turn about
 :func:`~ez3d.renderer.pose.pivot`.
 
 Faces are culled when the mesh's winding is consistently outward (most faces' normals point
@@ -71,8 +72,8 @@ def shaders(blend: str, shading: str, bones: bool = False) -> tuple[str, str]:
     """Vertex and fragment shader sources: morphing in the shader (``blend="gpu"``) or not,
     lighting per pixel or per vertex (``shading="vertex"``: a software rasteriser's fragments
     cost CPU; on a mesh as dense as a production head the picture is the same), and one model
-    matrix or three picked per vertex (``bones``: body, neck, head; :mod:`~ez3d.renderer.avatar.vrm_pose`)."""
-    model = ("uniform mat4 models[3]; in float in_bone;" if bones else "uniform mat4 model;")
+    matrix or five picked per vertex (``bones``: body, neck, head, the eyes; :mod:`~ez3d.renderer.avatar.vrm_pose`)."""
+    model = ("uniform mat4 models[5]; in float in_bone;" if bones else "uniform mat4 model;")
     vs = ["#version 330", f"uniform mat4 viewproj; {model} uniform vec3 eye;",
           "in vec3 in_pos; in vec3 in_normal; in vec3 in_color;"]
     if blend == "gpu":
@@ -256,7 +257,7 @@ class Scene:
         R = np.eye(3) if R is None else R
         t = np.zeros(3) if t is None else t
         if self.head_parts is not None:
-            models = bone_matrices(R, t, self.head_parts).transpose(0, 2, 1)
+            models = bone_matrices(R, t, self.head_parts, eyes=self.weights.eyes).transpose(0, 2, 1)
             self.prog["models"].write(np.ascontiguousarray(models, np.float32).tobytes())
         else:
             self.prog["model"].write(model_matrix(R, t, self.pivot).T.astype(np.float32).tobytes())

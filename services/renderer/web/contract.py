@@ -21,12 +21,11 @@ import json
 from ez3d.shared.names import ALIAS_RULES, ARKIT_52
 
 from .. import follow, pose
+from ..avatar.vrm_look import LOOK_DEG
 from ..avatar.vrm_pose import NECK_SHARE
 from ..avatar.vrm_presets import PRESETS
 
 MEDIA_TYPE = "text/javascript"
-# vrm.lookAt's yaw and pitch, in degrees, at full eyeLook* weights (ARKit's eyes turn about this far)
-LOOK_DEG = {"yaw": 30.0, "pitch": 25.0}
 
 
 def vrm_values() -> dict:

@@ -68,7 +68,8 @@ def test_bone_matrices_split_the_turn_between_neck_and_head():
     R = matrix([0.1, 0.3, -0.2, 0.9])
     t = np.array([1.0, 2.0, 3.0])
     parts = {"neck": [0.0, 142.0, 0.0], "head": [0.0, 150.0, 0.0]}
-    body, neck, head = bone_matrices(R, t, parts)
+    body, neck, head, left_eye, right_eye = bone_matrices(R, t, parts)
+    assert np.allclose(left_eye, head) and np.allclose(right_eye, head)   # no lookAt: the eyes turn with the head
     assert np.allclose(body[:3, :3], np.eye(3)) and np.allclose(body[:3, 3], t)
     assert np.allclose(neck[:3, :3], fraction(R, NECK_SHARE))
     assert np.allclose(neck @ [0, 142, 0, 1], [1, 144, 3, 1])      # the neck turns about itself
