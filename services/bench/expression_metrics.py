@@ -180,6 +180,59 @@ class Accumulator:
         return {"conditions": conds, "shapes": shapes, "landmarks3d_median_cm": geo}
 
 
+# -- issue 13's must-show figures ------------------------------------------------------------
+MUST = {"turned_ratio": 0.8, "yaw0": 0.03, "landmarks3d_cm": 0.35, "unseen_factor": 1.5}
+
+
+def must_show(results: dict, rig: str = "user") -> dict:
+    """Issue 13's figures from one truth's ``results`` (``{"<scope>|<rig>": summary}``) through
+    ``rig``: per scope (tuned, unseen) the default's error at yaw 0, the default ÷ calibrated mono
+    peer at each yaw of 25–45° (each direction), the 3D landmark medians; and unseen ÷ tuned."""
+    out: dict = {}
+    for scope in ("tuned", "unseen"):
+        s = results.get(f"{scope}|{rig}")
+        if not s:
+            continue
+        conds = s["conditions"]
+        turned = {c: row.get("default_over_mono_calibrated") for c, row in conds.items()
+                  if c.startswith("yaw") and 25 <= abs(float(c[3:])) <= 45}
+        vals = [v for v in turned.values() if v is not None]
+        geo = s["landmarks3d_median_cm"]
+        out[scope] = {"yaw0_default": conds.get("yaw+0", {}).get("default"),
+                      "turned_default_over_mono_calibrated": turned,
+                      "turned_worst_ratio": max(vals) if vals else None,
+                      "landmarks3d_median_cm": geo.get(rig),
+                      "landmarks3d_median_cm_independent": geo.get(f"{rig}/independent")}
+    if "tuned" in out and "unseen" in out:
+        t, u = out["tuned"], out["unseen"]
+        out["unseen_over_tuned"] = {k: round(u[k] / t[k], 3) if u.get(k) is not None and t.get(k) else None
+                                    for k in ("yaw0_default", "turned_worst_ratio", "landmarks3d_median_cm")}
+    return out
+
+
+def must_show_table(by_truth: dict, labels: dict) -> list[str]:
+    """Markdown: one row per truth and scope of :func:`must_show` figures, with the issue's bounds."""
+    head = ["truth", "photos", f"default at yaw 0 (≤ {MUST['yaw0']})",
+            f"worst default ÷ mono cal., 25–45° (≤ {MUST['turned_ratio']})", "per yaw",
+            f"3D median cm (≤ {MUST['landmarks3d_cm']})", "3D median cm, dlib landmarks"]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for truth, ms in by_truth.items():
+        for scope in ("tuned", "unseen"):
+            m = ms.get(scope)
+            if not m:
+                continue
+            per = ", ".join(f"{c} {_f(v, '{:.2f}')}" for c, v in m["turned_default_over_mono_calibrated"].items())
+            out.append(f"| {labels.get(truth, truth)} | {scope} | {_f(m['yaw0_default'])} | "
+                       f"{_f(m['turned_worst_ratio'], '{:.2f}')} | {per} | {_f(m['landmarks3d_median_cm'])} | "
+                       f"{_f(m['landmarks3d_median_cm_independent'])} |")
+        r = ms.get("unseen_over_tuned")
+        if r:
+            out.append(f"| {labels.get(truth, truth)} | unseen ÷ tuned (≤ {MUST['unseen_factor']}) | "
+                       f"{_f(r['yaw0_default'], '{:.2f}')} | {_f(r['turned_worst_ratio'], '{:.2f}')} | | "
+                       f"{_f(r['landmarks3d_median_cm'], '{:.2f}')} | |")
+    return out
+
+
 # -- the mono peer --------------------------------------------------------------------------
 def mono_table(scores: list[dict[str, float] | None], labels, poses: dict[str, tuple[str, ...]],
                names) -> dict[str, tuple[float, float]]:

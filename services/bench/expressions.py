@@ -45,6 +45,8 @@ import numpy as np
 
 from ez3d.bench import expression_metrics as M
 from ez3d.bench import expression_take as X
+from ez3d.bench.expression_twente import twente, twente_table  # noqa: F401  (twente: E.twente)
+from ez3d.capture.performer.rig import SHAPE_SOURCES as SHAPES
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
 TUNED = ("astronaut", "grace_hopper")
@@ -66,6 +68,10 @@ def add_arguments(p) -> None:
     p.add_argument("--no-twente", action="store_true",
                    help="leave out the real Twente stereo frames (default: measured when ../shared/data has them; "
                         "never with --quick)")
+    p.add_argument("--shapes", choices=("builtin", "ict", "both"), default="both",
+                   help="the performer's expression shapes, each a weight truth of its own: builtin (jawOpen and "
+                        "blinks learned from MediaPipe), ict (the ICT FaceKit's, independent of MediaPipe), or "
+                        "both (default; twice the time)")
     p.add_argument("--mono-tracker", choices=("default", "mediapipe"), default="default",
                    help="the mono peer's scores: the default tracker's left view (default), or the stock "
                         "MediaPipe FaceLandmarker run on the left images as well")
@@ -127,9 +133,10 @@ class Take:
 
 
 def run_take(photo, scr, rigs: dict, effects: str, fps: float = 30.0, frames: int | None = None,
-             tracker_kind: str | None = None, mono_kind: str = "default") -> Take:
+             tracker_kind: str | None = None, mono_kind: str = "default", shapes: str = "builtin") -> Take:
     """Render ``scr`` through the first rig, track both views once, solve through every rig.
-    ``mono_kind`` ``mediapipe``: the mono peer's scores from a stock tracker on the left images."""
+    ``mono_kind`` ``mediapipe``: the mono peer's scores from a stock tracker on the left images;
+    ``shapes``: the performer's shape set (RuntimeError: none for this photo here)."""
     from ez3d.capture.performer.stage import Performer
     from ez3d.solver.core import trackers
     from ez3d.solver.core.filters import FilterBank
@@ -137,7 +144,7 @@ def run_take(photo, scr, rigs: dict, effects: str, fps: float = 30.0, frames: in
 
     first = next(iter(rigs.values()))
     cache = Path(tempfile.gettempdir()) / "ez3d-bench-expressions"
-    perf = Performer(photo=photo, script=scr, rig=first, effects=effects, fps=fps, cache_dir=cache)
+    perf = Performer(photo=photo, script=scr, rig=first, effects=effects, fps=fps, cache_dir=cache, shapes=shapes)
     kind = tracker_kind or trackers.DEFAULT
     tl, tr = trackers.make(kind, name="left"), trackers.make(kind, name="right")
     mono = trackers.make("mediapipe", name="mono-left") if mono_kind == "mediapipe" else None
@@ -232,87 +239,6 @@ def solve_take(take: Take) -> tuple[dict, dict]:
     return out, cals
 
 
-# -- real stereo: the Twente rig ------------------------------------------------------------
-def twente(folder: Path = DATA / "stereo-faces-twente") -> dict | None:
-    """How much the default's weights from the Twente rig's two real pairs (Left–Middle,
-    Middle–Right, each calibrated by ``ez3d calibrate``'s fit on the rig's chessboard images)
-    disagree at each moment, beside the Left and Middle cameras' own scores (20° apart, as far as
-    the two pairs' centres). Both calibrated on the neutral moment only (the set has no peak
-    moments: scores neutral → 0, 1 → 1; rules neutral + the default span, the rig's unit being
-    squares, scaled by a 14 cm face). None when the set is not here."""
-    import cv2
-
-    from ez3d.bench.solvers import TWENTE_MOMENTS
-    from ez3d.solver.core import rules as R, trackers
-    from ez3d.solver.core.filters import FilterBank
-    from ez3d.solver.core.pipeline import StereoPipeline, solve_weights
-    from ez3d.solver.expression.table import Entry, ExpressionCalibration
-    from ez3d.solver.rig import board as B, fit as C
-
-    subj, cdir = folder / "subject1", folder / "calibration"
-    if not subj.is_dir() or not cdir.is_dir():
-        return None
-    board, col = B.parse_board("9x6", 1.0), {"L": 0, "M": 1, "R": 2}
-    det = {c: B.detect_all(board, [cv2.imread(p, 0) for p in sorted(map(str, cdir.glob(f"calib[12]_{c}_*.jpg")),
-                                                                     key=C.natural_key)]) for c in "LMR"}
-    img = lambda c, f: cv2.cvtColor(cv2.imread(str(subj / f"subject1_{dict(L='Left', M='Middle', R='Right')[c]}_{f}.jpg")),
-                                    cv2.COLOR_BGR2RGB)
-    order = ["neutral_b"] + [m for m in TWENTE_MOMENTS if m != "neutral_b"]      # the head frame from the neutral
-    res, views = {}, {}
-    for pair in ("LM", "MR"):
-        calib = C.calibrate_stereo(board, det[pair[0]], det[pair[1]], image_size=(1024, 1024)).calibration
-        tl, tr = trackers.make(trackers.DEFAULT, name="l"), trackers.make(trackers.DEFAULT, name="r")
-        p = StereoPipeline((tl, tr), calib, FilterBank(default="none"))
-        for k, m in enumerate(order):
-            tl.reset()
-            tr.reset()                                   # stills: each tracked afresh
-            f = TWENTE_MOMENTS[m]
-            views[(pair, m)] = p.track(img(pair[0], f[col[pair[0]]]), img(pair[1], f[col[pair[1]]]), float(k))
-            res[(pair, m)] = p.solve_tracked(*views[(pair, m)], float(k))
-        p.close()
-        tl.close()
-        tr.close()
-    modes = _modes()
-    stereo = {n: {} for n in modes}
-    for pair in ("LM", "MR"):
-        r0 = res[(pair, "neutral_b")]
-        if not r0.ok:
-            return {"error": f"{pair}: no face at the neutral moment"}
-        scale = 14.0 / float(np.linalg.norm(r0.mesh3d[454] - r0.mesh3d[234]))
-        cal = ExpressionCalibration()
-        for rule in R.RULES:
-            n = r0.distances.get(rule.feature)
-            if n is not None:
-                span = (rule.peak - rule.neutral) / (scale if R.FEATURES[rule.feature].unit == "cm" else 1.0)
-                cal.ratio[rule.name] = Entry(n, n + span)
-        for sh in cal.learned:
-            n = r0.scores.get(sh, 0.0)
-            cal.learned[sh] = Entry(n, max(1.0, n + M.MIN_SPAN))
-        for name, md in modes.items():
-            for m in order[1:]:
-                r = res[(pair, m)]
-                stereo[name][(pair, m)] = solve_weights(r.distances, r.scores, cal, md) if r.ok else None
-    mono = {}
-    for cam, i in (("Left", 0), ("Middle", 1)):
-        s0 = views[("LM", "neutral_b")][i].scores
-        table = {n: (v, max(1.0, v + M.MIN_SPAN)) for n, v in s0.items()}
-        for m in order[1:]:
-            v = views[("LM", m)][i]
-            mono[(cam, m)] = M.calibrate_scores(v.scores, table) if v.ok else None
-
-    def disagree(get):
-        per = {s: [abs(a[s] - b[s]) for a, b in (get(m) for m in order[1:]) if a is not None and b is not None]
-               for s in M.SCORED}
-        by = {s: round(float(np.mean(v)), 4) for s, v in per.items() if v}
-        return {"mean": round(float(np.mean(list(by.values()))), 4) if by else None, "shapes": by}
-
-    out = {"moments": order[1:], "calibrated_on": "neutral_b",
-           "mono_left_vs_middle": disagree(lambda m: (mono[("Left", m)], mono[("Middle", m)]))}
-    for name in modes:
-        out[f"{name}_lm_vs_mr"] = disagree(lambda m: (stereo[name][("LM", m)], stereo[name][("MR", m)]))
-    return out
-
-
 # -- the benchmark --------------------------------------------------------------------------
 def independent_note(photos: dict) -> str:
     """What the run says about the independent truth (issue 13, step 1): the truth's
@@ -328,14 +254,17 @@ def independent_note(photos: dict) -> str:
 def measure(photos: list[tuple[str, str | None, bool]], rig_names=("exact", "user"), quick: bool = False,
             effects: str = X.EFFECTS, board_pairs: int = 15, conds=None, expressions=tuple(X.EXPRESSIONS),
             timing: X.Timing = X.Timing(), frames: int | None = None, mono_kind: str = "default",
-            with_twente: bool = False) -> dict:
+            with_twente: bool = False, shapes=("builtin",)) -> dict:
+    """Every figure of the run; ``shapes``: the performer's shape sets, each a truth of its own
+    (:data:`SHAPES`): ``results_by_shapes[set]``, ``results`` being the first set's."""
     from ez3d.capture.performer import cameras
 
     t0 = time.perf_counter()
     exact = cameras.parse_rig("thesis")
     rigs, out = {}, {"target": "expressions", "truth": TRUTH_LABEL, "effects": effects,
                      "filters": "every solver through a fresh default filter bank (One Euro)",
-                     "mono_tracker": mono_kind}
+                     "mono_tracker": mono_kind, "shapes": list(shapes),
+                     "shape_sources": {k: SHAPES[k] for k in shapes}}
     if "exact" in rig_names:
         rigs["exact"] = exact
     if "user" in rig_names:
@@ -347,29 +276,40 @@ def measure(photos: list[tuple[str, str | None, bool]], rig_names=("exact", "use
     out["conditions"] = {c.name: c.label for c in conds}
     scr = X.script(conds, expressions, timing)
     weights = {e: X.EXPRESSIONS[e][0] for e in expressions}
-    acc: dict = {}
-    out["photos"], out["calibrations"] = {}, {}
-    for name, photo, tuned in photos:
-        t1 = time.perf_counter()
-        take = run_take(photo, scr, {"render": exact, **rigs} if "exact" not in rigs else rigs, effects,
-                        frames=frames, mono_kind=mono_kind)
-        take.records.pop("render", None)
-        solved, cals = solve_take(take)
-        out["calibrations"][name] = cals
-        scopes = [name, "tuned" if tuned else "unseen", "all"]
-        for rig in rigs:
-            for scope in scopes:
-                a = acc.setdefault((scope, rig), M.Accumulator())
-                a.add_take(take.labels, take.truth_arrays(TRUTH_NAME), solved[rig], weights)
-                for r2 in [k for k in take.err3d if k.split("/")[0] in rigs]:
-                    for seg, e in zip(take.labels, take.err3d[r2]):
-                        kind, cond, _, _ = M.parse_label(seg)
-                        if kind == "test":
-                            a.add_geometry(r2, cond, e)
-        out["photos"][name] = {"tuned": tuned, "frames": len(take.labels), "seconds": round(time.perf_counter() - t1, 1),
-                               "independent_landmarks": any(k.endswith("/independent") for k in take.err3d)}
-        _log(f"{name}: {len(take.labels)} frames in {time.perf_counter() - t1:.0f} s")
-    out["results"] = {f"{scope}|{rig}": a.summary() for (scope, rig), a in acc.items()}
+    for key in ("results", "photos", "calibrations"):
+        out[f"{key}_by_shapes"] = {}
+    for shp in shapes:
+        acc: dict = {}
+        photos_out, cals_out = {}, {}
+        for name, photo, tuned in photos:
+            t1 = time.perf_counter()
+            try:
+                take = run_take(photo, scr, {"render": exact, **rigs} if "exact" not in rigs else rigs, effects,
+                                frames=frames, mono_kind=mono_kind, shapes=shp)
+            except RuntimeError as e:             # no ICT shapes for this photo here
+                _log(f"{name} ({shp} shapes): left out: {e}")
+                continue
+            take.records.pop("render", None)
+            solved, cals_out[name] = solve_take(take)
+            scopes = [name, "tuned" if tuned else "unseen", "all"]
+            for rig in rigs:
+                for scope in scopes:
+                    a = acc.setdefault((scope, rig), M.Accumulator())
+                    a.add_take(take.labels, take.truth_arrays(TRUTH_NAME), solved[rig], weights)
+                    for r2 in [k for k in take.err3d if k.split("/")[0] in rigs]:
+                        for seg, e in zip(take.labels, take.err3d[r2]):
+                            kind, cond, _, _ = M.parse_label(seg)
+                            if kind == "test":
+                                a.add_geometry(r2, cond, e)
+            photos_out[name] = {"tuned": tuned, "frames": len(take.labels), "seconds": round(time.perf_counter() - t1, 1),
+                                "independent_landmarks": any(k.endswith("/independent") for k in take.err3d)}
+            _log(f"{name} ({shp} shapes): {len(take.labels)} frames in {time.perf_counter() - t1:.0f} s")
+        out["results_by_shapes"][shp] = {f"{scope}|{rig}": a.summary() for (scope, rig), a in acc.items()}
+        out["photos_by_shapes"][shp], out["calibrations_by_shapes"][shp] = photos_out, cals_out
+    first = shapes[0]
+    out["results"], out["photos"] = out["results_by_shapes"][first], out["photos_by_shapes"][first]
+    out["calibrations"] = out["calibrations_by_shapes"][first]
+    out["must_show"] = {shp: M.must_show(res) for shp, res in out["results_by_shapes"].items()}
     out["independent_truth"] = independent_note(out["photos"])
     if with_twente:
         t1 = time.perf_counter()
@@ -390,29 +330,25 @@ def report(out: dict) -> list[str]:
         lines += [f"User calibration ({uc['pairs_used']} of {uc['pairs']} pairs, RMS {uc['rms_px']} px): focal error "
                   f"≤ {uc['max_focal_error_percent']:.3f} %, rotation {uc['rotation_error_deg']:.3f}°, baseline "
                   f"{uc['baseline_error_percent']:+.3f} %, principal points {uc['principal_point_error_px']} px", ""]
-    for key, s in out["results"].items():
-        scope, rig = key.split("|")
-        if scope not in ("tuned", "unseen"):           # per photo and pooled: in the JSON
-            continue
-        lines += [f"## {scope} photos, solved through the {RIGS[rig]}", "",
-                  "Mean weight error over " + ", ".join(M.SCORED) + " per condition:", ""]
-        lines += M.condition_table(s, out["conditions"]) + [""]
-        lines += ["Per shape, MAE / jitter (std on held frames) / lag (frames, median):", ""]
-        lines += M.shape_table(s) + [""]
-        lines += [f"3D landmark median: " + ", ".join(f"{r} {v} cm" for r, v in s["landmarks3d_median_cm"].items()), ""]
-    tw = out.get("twente")
-    if tw and "error" not in tw:
-        rows = [("mono: Left vs Middle camera", tw["mono_left_vs_middle"])] + \
-            [(f"{n}: L–M vs M–R pair", tw[f"{n}_lm_vs_mr"]) for n in ("learned", "ratio", "default")]
-        lines += ["## Twente, real stereo: disagreement at the same moment (" + ", ".join(tw["moments"])
-                  + f"; calibrated on {tw['calibrated_on']})", "",
-                  "| weights | mean | " + " | ".join(M.SCORED) + " |", "|" + "---|" * (len(M.SCORED) + 2)]
-        lines += [f"| {name} | {M._f(d['mean'])} | " + " | ".join(M._f(d["shapes"].get(s)) for s in M.SCORED) + " |"
-                  for name, d in rows] + [""]
-    elif tw:
-        lines += [f"Twente: {tw['error']}", ""]
+    for shp, results in out.get("results_by_shapes", {"builtin": out["results"]}).items():
+        truth = out.get("shape_sources", SHAPES).get(shp, shp)
+        for key, s in results.items():
+            scope, rig = key.split("|")
+            if scope not in ("tuned", "unseen"):           # per photo and pooled: in the JSON
+                continue
+            lines += [f"## Truth: {truth}. {scope} photos, solved through the {RIGS[rig]}", "",
+                      "Mean weight error over " + ", ".join(M.SCORED) + " per condition:", ""]
+            lines += M.condition_table(s, out["conditions"]) + [""]
+            lines += ["Per shape, MAE / jitter (std on held frames) / lag (frames, median):", ""]
+            lines += M.shape_table(s) + [""]
+            lines += ["3D landmark median: " + ", ".join(f"{r} {v} cm" for r, v in s["landmarks3d_median_cm"].items()), ""]
+    if out.get("must_show"):
+        lines += ["## Issue 13's must-show figures, per truth (solved through the user calibration)", ""]
+        lines += M.must_show_table(out["must_show"], out.get("shape_sources", {})) + [""]
+    lines += twente_table(out.get("twente"))
     lines += [f"Independent truth: {out['independent_truth']}.", "",
-              f"{sum(p['frames'] for p in out['photos'].values())} frames, {out['seconds']} s, {out['machine']}"]
+              f"{sum(p['frames'] for ph in out.get('photos_by_shapes', {'': out['photos']}).values() for p in ph.values())} "
+              f"frames, {out['seconds']} s, {out['machine']}"]
     return lines
 
 
@@ -425,8 +361,9 @@ def run(args) -> int:
     if not photos:
         _log("no photo to render")
         return 2
+    shapes = tuple(SHAPES) if args.shapes == "both" else (args.shapes,)
     out = measure(photos, rig_names, args.quick, args.effects, args.board_pairs, mono_kind=args.mono_tracker,
-                  with_twente=not (args.quick or args.no_twente))
+                  with_twente=not (args.quick or args.no_twente), shapes=shapes)
     print("\n".join(report(out)), flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))

@@ -62,6 +62,8 @@ TARGETS = {
                    "how far the tests' figures move when the tracker's numbers move a little"),
     "anchors": ("ez3d.bench.anchors", "add_arguments", "run",
                 "the performer's independent landmark truth (dlib's 68 on the photo): derive, check, score"),
+    "ict-shapes": ("ez3d.bench.ict_shapes", "add_arguments", "run",
+                   "the performer's ICT FaceKit expression shapes: transfer, check, ship (--write), contact sheet"),
 }
 
 

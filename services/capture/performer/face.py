@@ -93,8 +93,10 @@ def load_record(name: str, photo: np.ndarray, cache_dir: Path | None) -> dict | 
     return None
 
 
-def build(photo: np.ndarray, name: str, ctx, tracker_factory, cache_dir: Path | None = None) -> PerformerFace:
-    """The performer head for ``photo`` (``name``: a built-in's name, or '' for a user photo)."""
+def build(photo: np.ndarray, name: str, ctx, tracker_factory, cache_dir: Path | None = None,
+          shapes: str = "builtin") -> PerformerFace:
+    """The performer head for ``photo`` (``name``: a built-in's name, or '' for a user photo);
+    ``shapes``: the rig's expression shapes (:data:`.rig.SHAPE_SOURCES`)."""
     rec = load_record(name, photo, cache_dir)
     if rec is None:
         log.info("preparing the performer from the photo (once; about 10 s)")
@@ -105,5 +107,9 @@ def build(photo: np.ndarray, name: str, ctx, tracker_factory, cache_dir: Path | 
             except OSError as e:
                 log.warning("cannot cache the prepared performer in %s: %s", cache_dir, e)
     model = lift(photo, np.asarray(rec["mesh"], float), uv_px=np.asarray(rec["uv_px"], float))
-    head = Head(model)
+    fields = None
+    if shapes == "ict":
+        from .ict_shapes import fields_for
+        fields = fields_for(name, photo, model, rec)
+    head = Head(model, fields)
     return PerformerFace(name or "photo", model, head, eyes.closed_texture(model, head.closed_face), rec)

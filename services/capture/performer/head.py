@@ -49,9 +49,9 @@ class Head:
     tris : (T, 3), tri_kind : (T,)
     """
 
-    def __init__(self, model: FaceModel):
+    def __init__(self, model: FaceModel, fields: dict | None = None):
         self.model = model
-        self.rig = Rig(model.neutral, model.tris)
+        self.rig = Rig(model.neutral, model.tris, fields=fields)     # fields: the ICT shapes (Rig)
         P = model.neutral
         parts_pos, parts_uv, parts_col, parts_aux, tris, kinds = [], [], [], [], [], []
         n = 0

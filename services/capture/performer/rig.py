@@ -12,6 +12,9 @@ and mouth floor), and each blink takes the real faces' motion around the eye (th
 drop, the skin above the lid following it down, the cheek under the eye rising) while its lid
 margins close on the performer's own eye. The jaw's weight, hinge, bone fit and learned field
 are in :mod:`.jaw`; the lids' closing and the learned blink in :mod:`.lids`.
+With ``fields`` (the ICT FaceKit's shapes transferred onto this head, :mod:`.ict_shapes`: "ict",
+independent of MediaPipe) those fields replace the built ones, ``jawOpen`` included (the bone
+fitted to it as to the learned one) and every further ARKit shape they bring is driven too.
 Units: cm, head frame (x to the performer's left, y down, z into the head; "forward" is −z).
 
 Shapes: jawOpen, jawLeft, jawRight, mouthSmileLeft/Right, mouthFrownLeft/Right, mouthPucker,
@@ -33,6 +36,9 @@ SHAPES = ("jawOpen", "jawLeft", "jawRight", "mouthSmileLeft", "mouthSmileRight",
           "mouthFrownRight", "mouthPucker", "mouthLeft", "mouthRight", "cheekPuff", "eyeBlinkLeft",
           "eyeBlinkRight", "eyeSquintLeft", "eyeSquintRight", "eyeWideLeft", "eyeWideRight",
           "browOuterUpLeft", "browOuterUpRight", "browInnerUp", "browDownLeft", "browDownRight")
+# Where the shapes come from (``Rig(fields=...)``, ``Performer(shapes=...)``), as every report labels them.
+SHAPE_SOURCES = {"builtin": "builtin shapes (hand-built; jawOpen and blinks learned from MediaPipe)",
+                 "ict": "ICT shapes (the ICT FaceKit's, independent of MediaPipe)"}
 
 
 class Rig:
@@ -46,7 +52,8 @@ class Rig:
         The tessellation.
     """
 
-    def __init__(self, neutral: np.ndarray, tris: np.ndarray, learned: dict | None = None):
+    def __init__(self, neutral: np.ndarray, tris: np.ndarray, learned: dict | None = None,
+                 fields: dict[str, np.ndarray] | None = None):
         self.neutral = np.asarray(neutral, float)
         self.learned = learn.shapes() if learned is None else learned
         self.n = len(self.neutral)
@@ -56,6 +63,12 @@ class Rig:
         self.lengths = lengths
         self.fields: dict[str, np.ndarray] = {}
         self._build()
+        self.source = "builtin"
+        if fields is not None:
+            self.fields = {k: np.asarray(v, float) for k, v in fields.items()}
+            self.face_jaw_weight = np.zeros(self.n)
+            self.jaw_fit = jaw.fit_bone(self.neutral, self.jaw_pivot, self.fields["jawOpen"])
+            self.source = "ict"
 
     # -- helpers ------------------------------------------------------------------------
     def near(self, sources, radius_cm: float) -> np.ndarray:

@@ -65,6 +65,8 @@ class Performer:
         Frame rate of :meth:`frame` (frame i is at t = i / fps).
     cache_dir : path or None
         Where a user photo's prepared head is kept.
+    shapes : str
+        The rig's expression shapes: ``builtin`` (default) or ``ict`` (see :data:`.rig.SHAPE_SOURCES`).
     ctx : moderngl.Context or None
         Made here when None (headless EGL). Mesa's software rasteriser then rasterises on the
         calling thread (``LP_NUM_THREADS=0`` unless the environment says otherwise): its own
@@ -73,7 +75,8 @@ class Performer:
     """
 
     def __init__(self, photo: str | None = None, script: str | Script = "default", rig: str | StereoCalibration = "thesis",
-                 effects: str = "", fps: float = 30.0, cache_dir: Path | None = None, ctx=None, tracker_factory=None):
+                 effects: str = "", fps: float = 30.0, cache_dir: Path | None = None, ctx=None, tracker_factory=None,
+                 shapes: str = "builtin"):
         from ez3d.capture.faces import load_photo
         from ez3d.shared.gl import headless_context
 
@@ -89,7 +92,9 @@ class Performer:
             from ez3d.solver.core.tracking import FaceTracker as tracker_factory
         name = name or ("astronaut" if not photo else "")
         image = load_photo(photo)
-        self.face: PerformerFace = build(image, name, self.ctx, tracker_factory, cache_dir)
+        self.face: PerformerFace = build(image, name, self.ctx, tracker_factory, cache_dir, shapes)
+        rig = self.face.head.rig
+        self._shapes = SHAPES + tuple(s for s in rig.shapes if s not in SHAPES)
         # the independent landmark truth (dlib's points fixed to the skin); None for a user photo
         self.anchors = anchors.load(name, image, self.face.model, self.face.record)
         h, m = self.face.head, self.face.model
@@ -100,7 +105,8 @@ class Performer:
 
     @property
     def shapes(self) -> tuple[str, ...]:
-        return SHAPES
+        """The shapes the rig drives: :data:`.rig.SHAPES`, and with ``ict`` every further one it has."""
+        return self._shapes
 
     def pose(self, sample: Sample) -> Pose:
         h = sample.head
@@ -111,14 +117,14 @@ class Performer:
 
     def render(self, sample: Sample, index: int = 0):
         """Both views and the truth of one script sample (no camera faults)."""
-        weights = {k: v for k, v in sample.weights.items() if k in SHAPES}
+        weights = {k: v for k, v in sample.weights.items() if k in self._shapes}
         pose = self.pose(sample)
         positions, face_cam = self.face.head.pose_points(weights, pose)
         blink = (weights.get("eyeBlinkRight", 0.0), weights.get("eyeBlinkLeft", 0.0))
         faults = self.effects.frame(index) if self.effects.active else None
         fx = (faults.left, faults.right) if faults else None
         left, right = self.renderer.render(positions, blink, fx) if fx else self.renderer.render(positions, blink)
-        rec = truth.record(index, sample.t, weights, SHAPES, pose.R, pose.t, face_cam, self.calib, sample.segment,
+        rec = truth.record(index, sample.t, weights, self._shapes, pose.R, pose.t, face_cam, self.calib, sample.segment,
                            anchors=self.anchors, positions=positions)
         self.rendered += 1
         return np.array(left), np.array(right), rec, faults          # the renderer reuses its images
