@@ -64,6 +64,8 @@ TARGETS = {
                 "the performer's independent landmark truth (dlib's 68 on the photo): derive, check, score"),
     "ict-shapes": ("ez3d.bench.ict_shapes", "add_arguments", "run",
                    "the performer's ICT FaceKit expression shapes: transfer, check, ship (--write), contact sheet"),
+    "tongue": ("ez3d.bench.tongue", "add_arguments", "run",
+               "the tongueOut detector on the Twente frames: per-view scores, pairs fused and calibrated, ms/view"),
 }
 
 

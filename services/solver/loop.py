@@ -37,7 +37,7 @@ from ez3d.solver.rig.capture import CaptureRig
 from ez3d.solver.state import SolverState
 
 log = logging.getLogger("ez3d.solver")
-STAGES = ("decode", "track", "track_left", "track_right", "map68", "triangulate", "pose", "solve", "filter",
+STAGES = ("decode", "track", "track_left", "track_right", "tongue", "map68", "triangulate", "pose", "solve", "filter",
           "publish", "preview", "other")
 # Everything a pair costs besides tracking and the operator's preview (the ``other`` stage).
 OTHER = ("decode", "map68", "triangulate", "pose", "solve", "filter", "publish")

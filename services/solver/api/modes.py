@@ -1,5 +1,5 @@
 """Which solver drives each shape: ``GET /api/solver/modes`` (every shape: mode, default,
-allowed) and ``PUT /api/solver/modes/{shape}`` ``{"mode": "ratio" | "learned" | "off"}``."""
+allowed) and ``PUT /api/solver/modes/{shape}`` ``{"mode": "ratio" | "learned" | "detector" | "off"}``."""
 from __future__ import annotations
 
 from typing import Literal
@@ -12,7 +12,7 @@ router = APIRouter(prefix="/api/solver/modes", tags=["solver modes"])
 
 
 class Mode(Strict):
-    mode: Literal["ratio", "learned", "off"]
+    mode: Literal["ratio", "learned", "detector", "off"]
 
 
 @router.get("")
@@ -23,7 +23,7 @@ def get_modes(request: Request) -> dict:
 
 @router.put("/{shape}", dependencies=[Depends(operator)], openapi_extra=doc(Mode))
 async def set_mode(shape: str, request: Request) -> dict:
-    """One shape's solver: `{"mode": "ratio" | "learned" | "off"}`."""
+    """One shape's solver: `{"mode": "ratio" | "learned" | "detector" | "off"}`."""
     m = await body(request, Mode)
     try:
         name = state(request).set_mode(shape, m.mode)

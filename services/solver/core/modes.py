@@ -13,8 +13,10 @@ from ez3d.shared.names import ARKIT_52, canonical
 
 from .rules import RATIO_SHAPES
 from .score_fusion import SCORED
+from .tongue import SHAPES as DETECTED
 
-MODES = ("ratio", "learned", "off")
+# ``detector``: a detector of our own on the views' images (tongueOut: :mod:`.tongue`).
+MODES = ("ratio", "learned", "detector", "off")
 
 # Shapes where the ratio rule measured better than the learned score (docs/solver.md): the
 # smiles, whose metric lip width stays right where the tracker's score saturates on a face that
@@ -25,13 +27,15 @@ RATIO_WINS: tuple[str, ...] = ("mouthSmileLeft", "mouthSmileRight")
 def default_mode(shape: str) -> str:
     if shape in RATIO_WINS and shape in RATIO_SHAPES:
         return "ratio"
+    if shape in DETECTED:
+        return "detector"
     if shape in SCORED:
         return "learned"
     return "ratio" if shape in RATIO_SHAPES else "off"
 
 
 def allowed(shape: str) -> tuple[str, ...]:
-    out = []
+    out = ["detector"] if shape in DETECTED else []
     if shape in RATIO_SHAPES:
         out.append("ratio")
     if shape in SCORED:

@@ -2,7 +2,9 @@
 
 Stages (each timed, in ms, in :attr:`FrameResult.timings`): ``track`` (both views at once, on two
 threads: MediaPipe releases the GIL; ``track_left``/``track_right`` each tracker's own time),
-``map68``, ``triangulate``, ``pose``, ``solve`` (features, both solvers), ``filter``.
+``map68``, ``triangulate``, ``pose``, ``solve`` (features, both solvers), ``filter``; ``tongue``
+(both views' tongueOut detector, :mod:`.tongue`, run beside each view's tracker, only while
+tongueOut's mode is ``detector``: its score joins that view's tracker scores).
 
 Per frame, after the head pose: the features of the rules (:mod:`.rules`) on the
 head-frame face, the tracker scores of both views fused (:mod:`.score_fusion`), then every ARKit shape
@@ -37,6 +39,7 @@ from ez3d.solver.expression.auto import AutoCalibrator
 from ez3d.solver.expression.table import ExpressionCalibration
 
 from . import headpose, landmarks68, rules, score_fusion, triangulation
+from . import tongue
 from .filters import FilterBank
 from .modes import SolverModes
 from .tracking import TrackResult
@@ -79,7 +82,7 @@ def solve_weights(feats: dict[str, float], scores: dict[str, float], calibration
         m = modes.mode[name]
         if m == "ratio":
             out[name] = ratio.get(name, 0.0)
-        elif m == "learned":
+        elif m in ("learned", "detector"):           # a detector's score is fused and calibrated as the tracker's
             out[name] = norm.get(name, 0.0)
         else:
             out[name] = 0.0
@@ -171,25 +174,34 @@ class StereoPipeline:
 
     # -- stages --------------------------------------------------------------------------
     @staticmethod
-    def _timed(tracker, image, t, hint=None):
+    def _timed(tracker, image, t, hint=None, tongue_out=False):
+        """One view tracked: ``(result, tracker ms, tongue ms)``; ``tongue_out``: add the
+        tongueOut detector's score to the result's scores."""
         t0 = time.perf_counter()
         if hint is not None and getattr(tracker, "takes_roi_hint", False):
             r = tracker.predict(image, t, roi_hint=hint)
         else:
             r = tracker.predict(image, t)
-        return r, (time.perf_counter() - t0) * 1000
+        t1 = time.perf_counter()
+        if tongue_out and r.ok and image.ndim == 3:
+            r.scores = {**r.scores, tongue.SHAPE: tongue.score(image, r.xy)}
+        t2 = time.perf_counter()
+        return r, (t1 - t0) * 1000, (t2 - t1) * 1000
 
     def track(self, left: np.ndarray | None, right: np.ndarray | None, t: float,
               tm: dict[str, float] | None = None) -> tuple[TrackResult, TrackResult]:
         """Both views at once (left on the pool thread); a missing image is a lost view."""
-        missing = (TrackResult(False, reason="no image"), 0.0)
+        missing = (TrackResult(False, reason="no image"), 0.0, 0.0)
         hl, hr = self._hints
         self._hints = [None, None]
-        fut = self._pool.submit(self._timed, self.trackers[0], left, t, hl) if left is not None else None
-        rr = self._timed(self.trackers[1], right, t, hr) if right is not None else missing
+        detect = self.modes.mode.get(tongue.SHAPE) == "detector"
+        fut = self._pool.submit(self._timed, self.trackers[0], left, t, hl, detect) if left is not None else None
+        rr = self._timed(self.trackers[1], right, t, hr, detect) if right is not None else missing
         rl = fut.result() if fut else missing
         if tm is not None:
             tm["track_left"], tm["track_right"] = rl[1], rr[1]
+            if detect:
+                tm["tongue"] = rl[2] + rr[2]
         return rl[0], rr[0]
 
     def process(self, left: np.ndarray | None, right: np.ndarray | None, t: float) -> FrameResult:

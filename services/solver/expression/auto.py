@@ -8,9 +8,8 @@ from collections import deque
 import numpy as np
 
 from ez3d.solver.core import rules as X
-from ez3d.solver.core.score_fusion import SCORED
 from ez3d.solver.expression.poses import _direction, _percentiles
-from ez3d.solver.expression.table import Entry, ExpressionCalibration, MEASURED, _now
+from ez3d.solver.expression.table import SCORE_ROWS, Entry, ExpressionCalibration, MEASURED, _now
 
 
 # -- auto-calibration -----------------------------------------------------------------------------
@@ -54,7 +53,7 @@ class AutoCalibrator:
     def update(self, t: float, feats: dict[str, float], scores: dict[str, float]) -> None:
         self._t.append(t)
         self._f.append(np.array([feats.get(n, np.nan) for n in self._feat_names], float))
-        self._s.append(np.array([scores.get(n, np.nan) for n in SCORED], float))
+        self._s.append(np.array([scores.get(n, np.nan) for n in SCORE_ROWS], float))
         while self._t and t - self._t[0] > self.window_s:
             self._t.popleft(); self._f.popleft(); self._s.popleft()
         if self.warm and (self._last_update is None or t - self._last_update >= self.every_s):
@@ -86,7 +85,7 @@ class AutoCalibrator:
             cal.ratio[r.name] = Entry(n, n + sign * travel, "auto", len(F), len(F))
         if len(S) >= 3:
             p5, p99 = _percentiles(S, (5, 99))
-            for j, s in enumerate(SCORED):
+            for j, s in enumerate(SCORE_ROWS):
                 n = float(p5[j])
                 if not math.isfinite(n):
                     continue

@@ -7,9 +7,8 @@ import warnings
 import numpy as np
 
 from ez3d.solver.core import rules as X
-from ez3d.solver.core.score_fusion import SCORED
 from ez3d.solver.expression.poses import MIN_SCORE_SPAN, _direction, neutral_entries
-from ez3d.solver.expression.table import Entry, ExpressionCalibration, _now
+from ez3d.solver.expression.table import SCORE_ROWS, Entry, ExpressionCalibration, _now
 
 
 # -- offline, two passes --------------------------------------------------------------------------
@@ -54,7 +53,7 @@ def calibrate_offline(results, base: ExpressionCalibration | None = None, rest_s
     # begins with the performer at rest: the synthetic performer's calibration segment, a
     # rehearsal's first second), otherwise each value's median over the take (a take shows one
     # pose at a time, so each shape rests most of it).
-    S = np.array([[sc.get(n, np.nan) for n in SCORED] for sc in scores], float)
+    S = np.array([[sc.get(n, np.nan) for n in SCORE_ROWS] for sc in scores], float)
     T6 = np.array([F[:, col[r.feature]] for r in X.THESIS_RULES]).T
     spans = np.array([abs(r.peak - r.neutral) for r in X.THESIS_RULES])
     with np.errstate(all="ignore"), warnings.catch_warnings():
@@ -81,7 +80,7 @@ def calibrate_offline(results, base: ExpressionCalibration | None = None, rest_s
             if math.isfinite(p5) and p5 < e.neutral:
                 cal.ratio[r.name] = Entry(p5, p5 + (e.peak - e.neutral), "offline", e.n_neutral, e.n_peak, e.noise)
         for sh in {s for r in low for s in r.shapes if X.SHAPE_RULE.get(s) == r.name}:
-            e, p5 = cal.learned[sh], float(np.nanpercentile(S[:, SCORED.index(sh)], 5))
+            e, p5 = cal.learned[sh], float(np.nanpercentile(S[:, SCORE_ROWS.index(sh)], 5))
             if math.isfinite(p5) and p5 < e.neutral:
                 cal.learned[sh] = Entry(p5, e.peak, "offline", e.n_neutral, e.n_peak, e.noise)
     # pass 2: peaks from the whole take
@@ -96,7 +95,7 @@ def calibrate_offline(results, base: ExpressionCalibration | None = None, rest_s
         travel = float(np.median(np.sort(sign * (x - e.neutral))[-top:]))
         if travel >= max(r.min_span, 4 * (e.noise or 0.0)):
             cal.ratio[r.name] = Entry(e.neutral, e.neutral + sign * travel, "offline", e.n_neutral, top, e.noise)
-    for s in SCORED:
+    for s in SCORE_ROWS:
         e = cal.learned[s]
         x = np.array([sc.get(s, np.nan) for sc in scores], float)
         x = x[np.isfinite(x)]

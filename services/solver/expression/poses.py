@@ -10,8 +10,7 @@ import numpy as np
 from ez3d.shared.messages import finite_or_none
 
 from ez3d.solver.core import rules as X
-from ez3d.solver.core.score_fusion import SCORED
-from ez3d.solver.expression.table import Entry, ExpressionCalibration
+from ez3d.solver.expression.table import SCORE_ROWS, Entry, ExpressionCalibration
 
 
 # -- poses --------------------------------------------------------------------------------------
@@ -57,6 +56,7 @@ POSES: dict[str, ExpressionPose] = {p.name: p for p in (
          ("eyeLookUpLeft", "eyeLookUpRight")),
     ExpressionPose("look_down", "Look down without turning the head", ("look_down_left", "look_down_right"),
          ("eyeLookDownLeft", "eyeLookDownRight")),
+    ExpressionPose("tongue_out", "Stick the tongue out, down over the chin", (), ("tongueOut",)),
 )}
 # The thesis' poses, the wizard's default sequence.
 DEFAULT_SEQUENCE = ("neutral", "smile", "open_mouth", "raise_brows", "close_eyes")
@@ -106,7 +106,7 @@ def neutral_entries(base: ExpressionCalibration, feats: list[dict[str, float]], 
         span = e.peak - e.neutral
         n = float(np.median(x))
         cal.ratio[r.name] = Entry(n, n + span, source, len(x), e.n_peak, _mad(x))
-    for s in SCORED:
+    for s in SCORE_ROWS:
         x = _column(scores, s)
         if len(x) == 0:
             continue

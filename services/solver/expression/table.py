@@ -29,10 +29,13 @@ from typing import Any
 
 from ez3d.solver.core import rules as X
 from ez3d.solver.core.score_fusion import SCORED
+from ez3d.solver.core.tongue import SHAPES as DETECTED
 
 VERSION = 1
 SOURCES = ("default", "wizard", "auto", "offline", "manual")
 MEASURED = ("wizard", "offline", "manual")       # rows the auto-calibration leaves alone
+# The scores a calibration holds (its ``learned`` rows): the tracker's and the detectors' (tongueOut).
+SCORE_ROWS: tuple[str, ...] = SCORED + DETECTED
 
 
 @dataclass
@@ -77,13 +80,13 @@ def default_ratio() -> dict[str, Entry]:
 
 
 def default_learned() -> dict[str, Entry]:
-    return {s: Entry(0.0, 1.0) for s in SCORED}
+    return {s: Entry(0.0, 1.0) for s in SCORE_ROWS}
 
 
 @dataclass
 class ExpressionCalibration:
     """A performer's calibration for both solvers. ``ratio``: ``{rule: Entry}`` (feature units,
-    cm for distances); ``learned``: ``{shape: Entry}`` (tracker score 0..1)."""
+    cm for distances); ``learned``: ``{shape: Entry}`` (tracker or detector score, 0..1)."""
 
     ratio: dict[str, Entry] = field(default_factory=default_ratio)
     learned: dict[str, Entry] = field(default_factory=default_learned)
@@ -127,7 +130,7 @@ class ExpressionCalibration:
             raise ValueError(f"{where}: version {d.get('version')!r}, this build reads version {VERSION}")
         cal = cls(source=d.get("source", "manual") if d.get("source") in SOURCES else "manual",
                   created=str(d.get("created", ""))[:40])
-        for part, known in (("ratio", X.RULES_BY_NAME), ("learned", set(SCORED))):
+        for part, known in (("ratio", X.RULES_BY_NAME), ("learned", set(SCORE_ROWS))):
             rows = d.get(part, {})
             if not isinstance(rows, dict):
                 raise ValueError(f"{where}: {part} must be an object {{name: {{neutral, peak}}}}")

@@ -71,7 +71,7 @@ def test_iris_gaze_feature_is_in_eye_widths():
 def test_modes_per_shape():
     m = SolverModes()
     assert set(m.mode) == set(ARKIT_52)
-    assert default_mode("tongueOut") == "off" and allowed("tongueOut") == ("off",)
+    assert default_mode("tongueOut") == "detector" and allowed("tongueOut") == ("detector", "off")
     assert m.set("eyeBlink_L", "ratio") == "eyeBlinkLeft" and m.mode["eyeBlinkLeft"] == "ratio"
     assert m.overrides().get("eyeBlinkLeft") in (None, "ratio")
     with pytest.raises(KeyError):
