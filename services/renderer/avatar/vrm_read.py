@@ -3,9 +3,9 @@
 A VRM model is usually several meshes (face, eyes, teeth, hair, body) with morph targets on
 some of them, placed by a node hierarchy. Here every triangle primitive of every mesh node in
 the scene is merged into one vertex array, placed by its node's world transform; skinned meshes
-are taken in their bind pose (their vertices as stored, no skinning: the body stands in the
-pose it was modelled in). Metres become cm, and a 0.x model (which faces −z) is turned 180°
-about y so that it faces +z as every EZ3D avatar does.
+are taken in their bind pose (their vertices as stored: the body stands in the pose it was
+modelled in). Metres become cm, and a 0.x model (which faces −z) is turned 180° about y so
+that it faces +z as every EZ3D avatar does.
 
 The avatar's shapes are the model's **expressions**: each preset (by its VRM 1.0 name:
 ``happy``, ``aa``, ``blinkLeft``, ...; 0.x names are translated) and each custom expression
@@ -15,15 +15,25 @@ ARKit one (a perfect-sync model whose meshes carry ``jawOpen`` ... without expre
 
 Weights then reach them by name (:class:`~.model.WeightMap`): when the model has ARKit-named
 expressions or morphs ("perfect sync") the 52 drive them one to one; otherwise the presets are
-driven from the 52 through :mod:`.vrm_presets` (``meta["weights_via"] = "vrm_presets"``).
-Material colour and texture-transform binds are not shown (no textures are drawn);
-``isBinary`` and the override rules are kept in ``meta["vrm"]["expressions"]`` (the
-:class:`~.model.WeightMap` applies them, :mod:`.vrm_rules`; a model without ARKit names is driven
-through the presets even when they bind no morph), the file's own meta object in
-``meta["vrm"]["meta"]`` (:func:`~.loader.load_avatar` refuses what :mod:`.vrm_meta` refuses),
-which vertices hang on the head, neck and eye bones in ``meta["vrm"]["head"]`` (:mod:`.vrm_pose`),
-and the lookAt (``type``, range maps) in ``meta["vrm"]["lookAt"]`` (:mod:`.vrm_look`: the
-eyeLook* weights drive the look expressions or turn what hangs on the eye bones).
+driven from the 52 through :mod:`.vrm_presets` (``meta["weights_via"] = "vrm_presets"``, also
+when the presets bind no morph). Kept beside them:
+
+- ``meta["vrm"]["expressions"]``: ``isBinary`` and the override rules (the
+  :class:`~.model.WeightMap` applies them, :mod:`.vrm_rules`);
+- ``meta["vrm"]["material_binds"]``: the expressions' material-colour and texture-transform
+  binds (:mod:`.materials`);
+- ``meta["materials"]`` (base colour factor and texture with its texture transform, alpha
+  mode, MToon's shade), ``meta["draws"]`` (each primitive's run of faces and its material),
+  ``meta["images"]`` (decoded) and ``uvs`` (the UV set the base texture names); the vertex
+  colours are COLOR_0 alone (white without it), the factor is applied when drawn;
+- ``meta["vrm"]["head"]``: which vertices hang on the head, neck and eye bones
+  (:mod:`.vrm_pose`), and ``meta["vrm"]["lookAt"]``: its type and range maps (:mod:`.vrm_look`);
+- ``meta["vrm"]["meta"]``: the file's own meta object (:func:`~.loader.load_avatar` refuses
+  what :mod:`.vrm_meta` refuses).
+
+Not drawn on the desktop: skinning (a skinned model turns whole with the head, its eye bones
+do not turn), spring bones, outlines, MToon's rim, matcap, emission and UV animation, normal
+maps, textures other than the base colour's.
 """
 from __future__ import annotations
 
@@ -34,6 +44,7 @@ import numpy as np
 from ez3d.shared.names import canonical
 
 from .gltf import MAX_DELTA_VALUES, MAX_GLB_BYTES, MAX_TARGETS, _Doc, parse
+from .materials import decode_image, material_binds, read_material
 from .model import Avatar
 from .vrm_look import look_spec
 from .vrm_pose import bone_group, head_parts, human_bones
@@ -80,8 +91,12 @@ class _Parts:
     """The merged vertex arrays and, per (node, morph target), where its deltas go."""
 
     def __init__(self):
-        self.V, self.F, self.C = [], [], []
+        self.V, self.F, self.C, self.UV = [], [], [], []
         self.n = 0
+        self.materials: dict[int | None, int] = {}      # file's material -> index in :attr:`mats`
+        self.mats: list[dict] = []
+        self.draws: list[list[int]] = []                # [material, first face, faces]
+        self.faces = 0
         self.targets: dict[tuple[int, int], list[tuple[int, np.ndarray]]] = {}
         self.target_names: dict[tuple[int, int], str] = {}
         self.double_sided = False
@@ -97,18 +112,32 @@ class _Parts:
             F = (d.accessor(pr["indices"]).reshape(-1) if "indices" in pr else np.arange(len(V))).astype(np.int64)
             if len(F) % 3 or (len(F) and (F.max() >= len(V) or F.min() < 0)):
                 raise ValueError(f"mesh {mesh.get('name')!r}: bad triangle indices")
-            mat = (d.doc.get("materials") or [{}])[pr["material"]] if "material" in pr else {}
-            self.double_sided |= bool(mat.get("doubleSided"))
+            key = int(pr["material"]) if "material" in pr else None
+            if key not in self.materials:
+                self.materials[key] = len(self.mats)
+                self.mats.append(read_material(d.doc, key))
+            mat = self.mats[self.materials[key]]
+            self.double_sided |= mat["double"]
             if "COLOR_0" in a:
                 C = d.accessor(a["COLOR_0"]).astype(np.float32)[:, :3]
-            else:
-                bc = (mat.get("pbrMetallicRoughness") or {}).get("baseColorFactor", [0.8, 0.8, 0.8, 1])
-                C = np.tile(np.array(bc[:3], np.float32), (len(V), 1))
+            else:                                       # the material's factor is applied when drawn
+                C = np.ones((len(V), 3), np.float32)
+            uv = a.get(f"TEXCOORD_{mat['texcoord']}")
+            UV = d.accessor(uv).astype(np.float32)[:, :2] if uv is not None else np.zeros((len(V), 2), np.float32)
+            if len(UV) != len(V) or len(C) != len(V):
+                raise ValueError(f"mesh {mesh.get('name')!r}: attributes of different lengths")
             if np.linalg.det(lin) < 0:                  # a mirroring node turns the winding over
                 F = F.reshape(-1, 3)[:, ::-1].reshape(-1)
             self.V.append(V @ lin.T + off)
             self.F.append(F.reshape(-1, 3) + self.n)
             self.C.append(C)
+            self.UV.append(UV)
+            m = self.materials[key]
+            if self.draws and self.draws[-1][0] == m:
+                self.draws[-1][2] += len(F) // 3
+            else:
+                self.draws.append([m, self.faces, len(F) // 3])
+            self.faces += len(F) // 3
             tnames = names or (pr.get("extras") or {}).get("targetNames") or []
             for k, t in enumerate(pr.get("targets", [])):
                 if k >= MAX_TARGETS:
@@ -192,6 +221,11 @@ def avatar_from_vrm(d: _Doc, name: str, source: str) -> Avatar:
             raise AvatarError(f"{where}: holds no mesh with triangles")
         exprs = _expressions(ext, version, d.doc)
         look = look_spec(ext, version)
+        binds = material_binds(ext, version, d.doc)
+        images = {}
+        for m in parts.mats:
+            if m["texture"] is not None and m["texture"]["image"] not in images:
+                images[m["texture"]["image"]] = decode_image(_image_bytes(d, m["texture"]["image"]))
     except AvatarError:
         raise
     except (KeyError, IndexError, ValueError, TypeError, AttributeError) as e:
@@ -230,6 +264,9 @@ def avatar_from_vrm(d: _Doc, name: str, source: str) -> Avatar:
                                                       for k, v in exprs.items()}}}
     if look is not None:
         meta["vrm"]["lookAt"] = look
+    if binds:
+        meta["vrm"]["material_binds"] = binds
+    meta.update(materials=parts.mats, draws=parts.draws, images=images)
     head = head_parts(ranges, world, bones, turn)
     if head is not None:
         meta["vrm"]["head"] = head
@@ -238,9 +275,22 @@ def avatar_from_vrm(d: _Doc, name: str, source: str) -> Avatar:
     if not any(canonical(s) for s in names) and any(s in PRESETS for s in exprs):
         meta["weights_via"] = "vrm_presets"
     try:
-        return Avatar(name, V, F.astype(np.uint32), names, deltas, np.concatenate(parts.C), meta=meta)
+        return Avatar(name, V, F.astype(np.uint32), names, deltas, np.concatenate(parts.C),
+                      np.concatenate(parts.UV), meta=meta)
     except ValueError as e:
         raise AvatarError(f"{where}: {e}") from None
+
+
+def _image_bytes(d: _Doc, i: int) -> bytes:
+    img = d.doc["images"][i]
+    if "bufferView" in img:
+        data, _ = d._view(int(img["bufferView"]))
+        return bytes(data)
+    uri = img.get("uri", "")
+    if uri.startswith("data:"):
+        import base64
+        return base64.b64decode(uri.split(",", 1)[1])
+    raise ValueError(f"image {i} is an external file ({uri[:60]}), which a .vrm may not hold")
 
 
 def read_vrm(path: str | Path) -> Avatar:

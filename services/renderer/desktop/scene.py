@@ -20,6 +20,10 @@ the head pose (:mod:`~ez3d.renderer.avatar.vrm_pose`), and meshes on its eye bon
 lookAt (:mod:`~ez3d.renderer.avatar.vrm_look`); other avatars turn about
 :func:`~ez3d.renderer.pose.pivot`.
 
+A VRM's materials are drawn one run of faces each (:mod:`.surfaces`): base colour factor and
+texture (with KHR_texture_transform), alpha mask and blend, MToon's shade colour and shift, and
+the expressions' material-colour and texture-transform binds (:mod:`.shading`).
+
 Faces are culled when the mesh's winding is consistently outward (most faces' normals point
 away from the mesh's centre); otherwise every face is drawn and lit from both sides.
 """
@@ -33,71 +37,10 @@ from ..avatar.blend import ACTIVE_EPS, Blender
 from ..avatar.model import Avatar, WeightMap, cullable
 from ..avatar.vrm_pose import bone_matrices, vertex_groups
 from ..pose import model_matrix, pivot
+from .shading import MAX_ACTIVE, TEX_WIDTH, shaders
+from .surfaces import Surfaces, needs
 
-MAX_ACTIVE = 64
-TEX_WIDTH = 4096
 SOFTWARE_RENDERERS = ("llvmpipe", "softpipe", "swiftshader", "software", "swrast", "lavapipe")
-
-LIGHT = """
-// key + fill + sky light, a soft highlight and a cool rim; powers as products (a software
-// rasteriser runs this on the CPU)
-uniform vec3 key; uniform vec3 fill;
-vec3 shade(vec3 n, vec3 v, vec3 color) {
-    vec3 l = normalize(key);
-    float d = max(dot(n, l), 0.0);
-    float f = max(dot(n, normalize(fill)), 0.0);
-    float h = max(dot(n, normalize(l + v)), 0.0);
-    h *= h; h *= h; h *= h; h *= h; h *= h;                    // h^32
-    float r = 1.0 - max(dot(n, v), 0.0);
-    return color * (0.26 + 0.2 * n.y + 0.8 * d + 0.28 * f) + 0.16 * h + (0.22 * r * r * r) * vec3(0.6, 0.7, 0.9);
-}
-"""
-MORPH = f"""
-#define MAX_ACTIVE {MAX_ACTIVE}
-uniform sampler2D pos_deltas; uniform sampler2D nrm_deltas;
-uniform int n_vertices; uniform int n_active;
-uniform int ids[MAX_ACTIVE]; uniform float ws[MAX_ACTIVE];
-void morph(inout vec3 p, inout vec3 n) {{
-    for (int k = 0; k < n_active; ++k) {{
-        int i = ids[k] * n_vertices + gl_VertexID;
-        ivec2 at = ivec2(i % {TEX_WIDTH}, i / {TEX_WIDTH});
-        p += ws[k] * texelFetch(pos_deltas, at, 0).xyz;
-        n += ws[k] * texelFetch(nrm_deltas, at, 0).xyz;
-    }}
-}}
-"""
-
-
-def shaders(blend: str, shading: str, bones: bool = False) -> tuple[str, str]:
-    """Vertex and fragment shader sources: morphing in the shader (``blend="gpu"``) or not,
-    lighting per pixel or per vertex (``shading="vertex"``: a software rasteriser's fragments
-    cost CPU; on a mesh as dense as a production head the picture is the same), and one model
-    matrix or five picked per vertex (``bones``: body, neck, head, the eyes; :mod:`~ez3d.renderer.avatar.vrm_pose`)."""
-    model = ("uniform mat4 models[5]; in float in_bone;" if bones else "uniform mat4 model;")
-    vs = ["#version 330", f"uniform mat4 viewproj; {model} uniform vec3 eye;",
-          "in vec3 in_pos; in vec3 in_normal; in vec3 in_color;"]
-    if blend == "gpu":
-        vs.append(MORPH)
-    if shading == "vertex":
-        vs += [LIGHT, "out vec3 v_shaded;"]
-    else:
-        vs.append("out vec3 v_normal; out vec3 v_color; out vec3 v_view;")
-    vs.append("void main() {\n    vec3 p = in_pos; vec3 n = in_normal;")
-    if bones:
-        vs.append("    mat4 model = models[int(in_bone + 0.5)];")
-    if blend == "gpu":
-        vs.append("    morph(p, n);")
-    vs.append("    vec4 world = model * vec4(p, 1.0);\n    gl_Position = viewproj * world;")
-    if shading == "vertex":
-        vs.append("    vec3 nn = normalize(mat3(model) * n); vec3 v = normalize(eye - world.xyz);\n"
-                  "    if (dot(nn, v) < 0.0) nn = -nn;\n    v_shaded = shade(nn, v, in_color);\n}")
-        fs = "#version 330\nin vec3 v_shaded; out vec4 f_color;\nvoid main() { f_color = vec4(v_shaded, 1.0); }\n"
-    else:
-        vs.append("    v_normal = mat3(model) * n; v_color = in_color; v_view = eye - world.xyz;\n}")
-        fs = ("#version 330\nin vec3 v_normal; in vec3 v_color; in vec3 v_view; out vec4 f_color;\n" + LIGHT +
-              "void main() {\n    vec3 n = normalize(v_normal);\n    if (!gl_FrontFacing) n = -n;\n"
-              "    f_color = vec4(shade(n, normalize(v_view), v_color), 1.0);\n}\n")
-    return "\n".join(vs) + "\n", fs
 
 
 def perspective(fovy_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
@@ -165,15 +108,19 @@ class Scene:
         self.head_parts = (avatar.meta.get("vrm") or {}).get("head")
         bones = self.head_parts is not None
         attrs = [(ctx.buffer(vertex_groups(self.head_parts, V).tobytes()), "1f", "in_bone")] if bones else []
+        textured, toon = needs(avatar)
+        textured = textured and avatar.uvs is not None
+        if textured:
+            attrs.append((ctx.buffer(avatar.uvs.astype(np.float32).tobytes()), "2f", "in_uv"))
         self.ibo = ctx.buffer(self.faces.tobytes())
         if self.mode == "cpu":
             self.blender = Blender(avatar)
-            vs, fs = shaders("cpu", self.shading, bones)
+            vs, fs = shaders("cpu", self.shading, bones, textured, toon)
             self.prog = ctx.program(vertex_shader=vs, fragment_shader=fs)
             self.vbo_pos = ctx.buffer(reserve=V * 12, dynamic=True)
             self.vbo_nrm = ctx.buffer(reserve=V * 12, dynamic=True)
         else:
-            vs, fs = shaders("gpu", self.shading, bones)
+            vs, fs = shaders("gpu", self.shading, bones, textured, toon)
             self.prog = ctx.program(vertex_shader=vs, fragment_shader=fs)
             self.vbo_pos = ctx.buffer(avatar.vertices.astype(np.float32).tobytes())
             self.vbo_nrm = ctx.buffer(avatar.normals.astype(np.float32).tobytes())
@@ -188,6 +135,7 @@ class Scene:
         self.vao = ctx.vertex_array(self.prog, [(self.vbo_pos, "3f", "in_pos"), (self.vbo_nrm, "3f", "in_normal"),
                                                 (self.vbo_col, "3f", "in_color"), *attrs], self.ibo,
                                       index_element_size=2 if small else 4)
+        self.surfaces = Surfaces(ctx, self.prog, avatar, textured)
         self.cull = self._can_cull(avatar)
         self._frame_camera()
         self.ctx.enable(moderngl.DEPTH_TEST)
@@ -266,4 +214,4 @@ class Scene:
             self.ctx.enable(moderngl.CULL_FACE)
         else:
             self.ctx.disable(moderngl.CULL_FACE)
-        self.vao.render()
+        self.surfaces.render(self.vao, self.weights.expressions)

@@ -11,15 +11,8 @@ SIZE = (256, 256)
 
 
 @pytest.fixture(scope="module")
-def gl():
-    from ez3d.shared.gl import headless_context
-    try:
-        ctx = headless_context()
-    except RuntimeError as e:
-        pytest.skip(str(e))
-    fbo = ctx.simple_framebuffer(SIZE, samples=0)
-    fbo.use()
-    return ctx, fbo
+def gl(offscreen_at):
+    return offscreen_at(SIZE)
 
 
 def render(gl, av, mode, weights):

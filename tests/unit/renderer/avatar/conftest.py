@@ -1,16 +1,9 @@
-"""Shared fixtures for the avatar tests: an offscreen GL framebuffer (skipped without EGL)."""
+"""Shared fixtures for the avatar tests: a small offscreen framebuffer (``offscreen_at``: ../conftest.py)."""
 import pytest
 
 
 @pytest.fixture
-def offscreen():
-    """``(ctx, fbo, size)``: a bound 96×96 offscreen framebuffer; skips where EGL is missing."""
-    from ez3d.shared.gl import headless_context
-    try:
-        ctx = headless_context()
-    except RuntimeError as e:
-        pytest.skip(str(e))
+def offscreen(offscreen_at):
+    """``(ctx, fbo, size)``: a bound 96×96 offscreen framebuffer."""
     size = (96, 96)
-    fbo = ctx.simple_framebuffer(size, samples=0)
-    fbo.use()
-    return ctx, fbo, size
+    return (*offscreen_at(size), size)
