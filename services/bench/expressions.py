@@ -2,7 +2,7 @@
 same tracked frames of scripted performer takes, against the performer's truth (issue 13, steps 2–3).
 
     ez3d bench expressions [--photos astronaut,grace_hopper,video] [--calibration exact|user|both]
-                           [--quick] [--json OUT] [--mono-tracker default|mediapipe]
+                           [--shapes builtin|ict|both] [--quick] [--json OUT] [--mono-tracker default|mediapipe]
 
 Takes (:mod:`.expression_take`): per photo one take, the performer's webcam effects on (noise,
 blur, exposure wander, vignetting; no dropped frames): a frontal calibration sequence (neutral and
@@ -28,7 +28,10 @@ Solvers, per shape, all through the same fresh default filter bank (One Euro):
 - ``ratio``: every shape that has a rule from metric 3D (the rules on the triangulated face);
 - ``default``: :class:`~ez3d.solver.core.modes.SolverModes` as shipped.
 
-Truth: the performer's rendered weights and the truth's 68 landmarks (``truth.py``, the
+Truth: the performer's rendered weights, each run with each of its shape sets (``--shapes``,
+:data:`SHAPES`): ``builtin`` (jawOpen and blinks learned from MediaPipe) and ``ict`` (the ICT
+FaceKit's shapes, independent of MediaPipe), every figure per set (``results_by_shapes``,
+``must_show``: issue 13's figures); and the truth's 68 landmarks (``truth.py``, the
 MediaPipe-refined head: "MediaPipe-refined truth"); where the truth also carries the independent
 landmarks (``landmarks3d_independent``: dlib's points anchored to the skin, the built-in photos)
 the 3D error against them too (``<rig>/independent``). Figures: :mod:`.expression_metrics`.

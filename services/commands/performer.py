@@ -34,6 +34,9 @@ def register(sub) -> None:
     p.add_argument("--rig", dest="performer_rig", help="cameras: thesis (default), ideal, thesis:k1=-0.2,... or a "
                                                        "calibration file")
     p.add_argument("--effects", dest="performer_effects", help="camera faults, e.g. noise=2,blur=0.6,exposure=0.15")
+    p.add_argument("--shapes", choices=("builtin", "ict"), default="builtin",
+                   help="expression shapes: builtin (default; jawOpen and blinks learned from MediaPipe) or ict "
+                        "(the ICT FaceKit's, independent of MediaPipe; see docs/performer.md)")
     p.add_argument("--jpeg", action="store_true", help="write JPEG (quality 95) instead of PNG")
     p.set_defaults(func=run)
 
@@ -65,7 +68,7 @@ def run(args) -> int:
             raise ValueError("--frames must be at least 1")
         from ez3d.capture.performer.stage import Performer
         perf = Performer(photo=s.photo, script=s.script, rig=s.performer_rig, effects=s.performer_effects,
-                         fps=s.fps, cache_dir=s.data_dir / "performer")
+                         fps=s.fps, cache_dir=s.data_dir / "performer", shapes=args.shapes)
     except (ValueError, ScriptError, OSError, RuntimeError) as e:
         print(f"ez3d performer: {e}", file=sys.stderr)
         return 2

@@ -125,7 +125,7 @@ class Performer:
         fx = (faults.left, faults.right) if faults else None
         left, right = self.renderer.render(positions, blink, fx) if fx else self.renderer.render(positions, blink)
         rec = truth.record(index, sample.t, weights, self._shapes, pose.R, pose.t, face_cam, self.calib, sample.segment,
-                           anchors=self.anchors, positions=positions)
+                           extra={"shapes": self.face.head.rig.source}, anchors=self.anchors, positions=positions)
         self.rendered += 1
         return np.array(left), np.array(right), rec, faults          # the renderer reuses its images
 

@@ -100,9 +100,10 @@ def test_the_machinery_on_a_tiny_take():
     timing = X.Timing(cal_neutral=0.3, cal_ramp=0.1, cal_hold=0.3, cal_rest=0.1, move=0.3, settle=0.1,
                       neutral=0.2, ease=0.1, hold=0.3, rest=0.1)
     out = E.measure([("astronaut", "astronaut", True)], ("exact", "user"), board_pairs=12, conds=conds,
-                    expressions=("jawOpen", "blink"), timing=timing)
-    for key in ("tuned|exact", "tuned|user", "all|exact", "all|user"):
-        s = out["results"][key]
+                    expressions=("jawOpen", "blink"), timing=timing, shapes=("builtin", "ict"))
+    assert out["results"] is out["results_by_shapes"]["builtin"] and set(out["must_show"]) == {"builtin", "ict"}
+    for shp, key in [(a, b) for a in ("builtin", "ict") for b in ("tuned|exact", "tuned|user", "all|exact", "all|user")]:
+        s = out["results_by_shapes"][shp][key]
         assert set(s["conditions"]) == {"yaw+0", "yaw+30"}
         for row in s["conditions"].values():
             for solver in M.SOLVERS:
@@ -113,6 +114,28 @@ def test_the_machinery_on_a_tiny_take():
     assert mono["jawOpen"][1] > mono["jawOpen"][0]
     text = "\n".join(E.report(out))
     assert "default ÷ mono cal." in text and "yaw +30°" in text
+    assert "Truth: ICT shapes" in text and "Truth: builtin shapes" in text and "must-show" in text
+    # two renders of different shapes: the solvers' errors are not the same numbers
+    rows = [out["results_by_shapes"][k]["all|user"]["conditions"]["yaw+0"] for k in ("builtin", "ict")]
+    assert rows[0]["default"] != rows[1]["default"]
+
+
+def test_must_show_takes_the_turned_yaws_and_the_unseen_ratio():
+    def summary(d0, ratios, geo):
+        conds = {"yaw+0": {"default": d0, "default_over_mono_calibrated": 0.5}}
+        conds.update({f"yaw{y:+d}": {"default": 0.1, "default_over_mono_calibrated": r} for y, r in ratios.items()})
+        conds["pitch+25"] = {"default": 0.2, "default_over_mono_calibrated": 3.0}      # not a yaw: left out
+        return {"conditions": conds, "landmarks3d_median_cm": {"user": geo, "user/independent": geo + 0.1}}
+    res = {"tuned|user": summary(0.02, {-45: 0.7, -30: 0.75, -15: 2.0, 15: 2.0, 30: 0.6, 45: 0.79}, 0.3),
+           "unseen|user": summary(0.03, {-45: 0.9, 30: 0.7}, 0.33)}
+    ms = M.must_show(res)
+    assert ms["tuned"]["turned_worst_ratio"] == 0.79                 # ±15° are not in 25–45°
+    assert set(ms["tuned"]["turned_default_over_mono_calibrated"]) == {"yaw-45", "yaw-30", "yaw+30", "yaw+45"}
+    assert ms["tuned"]["yaw0_default"] == 0.02 and ms["tuned"]["landmarks3d_median_cm_independent"] == pytest.approx(0.4)
+    assert ms["unseen_over_tuned"]["yaw0_default"] == 1.5
+    assert ms["unseen_over_tuned"]["turned_worst_ratio"] == round(0.9 / 0.79, 3)
+    table = M.must_show_table({"ict": ms}, {"ict": "ICT shapes"})
+    assert len(table) == 5 and "ICT shapes" in table[2]
 
 
 @needs_model
