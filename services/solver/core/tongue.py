@@ -5,7 +5,7 @@ Per view (:func:`measure`): the mouth is warped into a small canonical crop (the
 horizontal, 40 pixels per eye-corner distance, the origin between the mouth corners), so every
 length below is in face units (IOD: outer eye corner to outer eye corner). Each pixel's redness
 ``log(R/G)`` is measured against the same frame's skin (the cheeks beside the mouth corners) and
-lips (the upper lip's band between the tracker's outer and inner contours):
+lips (the upper lip's band between the tracker's outer and inner contours, its upper quartile):
 ``(redness − skin) / (lip − skin)``, so a colour cast, a brighter or darker frame and the
 performer's own complexion cancel. Tongue-coloured: at least :data:`RED` of the lip's redness and
 not dark (the open mouth's cavity); teeth are white, so never red. Two areas count:
@@ -22,6 +22,8 @@ not dark (the open mouth's cavity); teeth are white, so never red. Two areas cou
 fully out. The two views are fused like the tracker's scores (by quality and frontality:
 :func:`ez3d.solver.core.score_fusion.fuse`) and calibrated per performer like them (neutral → 0,
 the ``tongue_out`` pose → 1). ``protrusion`` (IOD beyond the mouth zone) is reported beside.
+Where the tracker draws its inner lip contour round the whole tongue (it did on the synthetic
+performer's rendered tongue, not on the real Twente frames) only ``in_area`` is left: a low score.
 
 Pure numpy/OpenCV, no I/O.
 """
@@ -70,14 +72,16 @@ _ORIGIN = (int(round(-BOX[0] * PX)), int(round(-BOX[2] * PX)))
 @dataclass(frozen=True)
 class TongueView:
     """One view's measurement: ``score`` (about 0 without a tongue, 1 fully out), the areas
-    (IOD²), ``protrusion`` (IOD beyond the mouth zone, 90th percentile) and the frame's
-    lip − skin redness ``contrast`` (what the colours were normalised by)."""
+    (IOD²), ``protrusion`` (IOD beyond the mouth zone, 90th percentile), the frame's lip − skin
+    redness ``contrast`` (what the colours were normalised by) and the ``opening`` searched for
+    ``in_area`` (IOD²)."""
 
     score: float
     out_area: float = 0.0
     in_area: float = 0.0
     protrusion: float = 0.0
     contrast: float = 0.0
+    opening: float = 0.0
 
 
 NONE = TongueView(0.0)
@@ -160,8 +164,9 @@ def measure(image: np.ndarray, xy: np.ndarray, rgb: bool = True) -> TongueView:
             protrusion = float(np.partition(d, int(0.9 * (k - 1)))[int(0.9 * (k - 1))]) / PX
     deep = cv2.distanceTransform(inner, cv2.DIST_L2, 3) > INSIDE_MARGIN * PX
     in_area = float((red & deep & (light > LIT_INSIDE * skin_light)).sum()) / PX ** 2
+    opening = float(deep.sum()) / PX ** 2
     score = (out_area + 0.5 * in_area) / FULL_AREA
-    return TongueView(score, out_area, in_area, protrusion, lip_red - skin_red)
+    return TongueView(score, out_area, in_area, protrusion, lip_red - skin_red, opening)
 
 
 def score(image: np.ndarray, xy: np.ndarray, rgb: bool = True) -> float:
