@@ -125,9 +125,9 @@ def measure(image: np.ndarray, xy: np.ndarray, rgb: bool = True) -> TongueView:
     crop = cv2.warpAffine(image, M, (_W, _H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
     p = xy[:, :2] @ M[:, :2].T + M[:, 2]
     redness = _LOG[crop[..., 0 if rgb else 2]] - _LOG[crop[..., 1]]
-    light = crop.sum(axis=2, dtype=np.int32)
+    light = cv2.cvtColor(crop, cv2.COLOR_RGB2GRAY if rgb else cv2.COLOR_BGR2GRAY)
     skin_light = _median(light.ravel()[_SKIN])
-    if skin_light < 30:                                      # the cheeks are outside the image or black
+    if skin_light < 10:                                      # the cheeks are outside the image or black
         return NONE
     skin_red = _median(redness.ravel()[_SKIN])
     lip, inner = _fill(p[list(OUTER_LIP)]), _fill(p[list(INNER_LIP)])

@@ -3,9 +3,9 @@ the pipeline and the calibration, and the real Twente frames (tongue fully out a
 the side at 364/365, none elsewhere) with the default tracker's landmarks.
 
 Tolerances on Twente (measured 2026-12-16, default tracker, Xeon): scores with the tongue fully out
-0.78–1.03, out to the side 0.38–0.47, no tongue ≤ 0.03 (smile ≤ 0.03). With 0.7 px of noise on
+0.78–1.04, out to the side 0.37–0.47, no tongue ≤ 0.03 (smile ≤ 0.03). With 0.7 px of noise on
 every landmark and 1 px on the whole face (harsher than the tracker's spread across CPUs) they
-stayed ≥ 0.68, ≥ 0.33 and ≤ 0.23 (smile ≤ 0.06); the bounds below sit outside those ranges.
+stayed ≥ 0.68, ≥ 0.32 and ≤ 0.23 (smile ≤ 0.06); the bounds below sit outside those ranges.
 """
 from __future__ import annotations
 
