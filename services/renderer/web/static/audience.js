@@ -93,7 +93,7 @@ async function showAvatar(url) {
   const bytes = await r.arrayBuffer();
   let av;
   if (isVrm(bytes)) {
-    av = await loadVrm(bytes);
+    av = await loadVrm(bytes, { soft });
   } else {
     av = await loadAvatar(bytes, { cheap: soft });
     if (soft) morphOnCpu(av);

@@ -68,7 +68,7 @@ export function morphOnCpu(avatar) {
   }
 }
 
-function cpuBlend(m) {
+export function cpuBlend(m) {
   const inf = m.mesh.morphTargetInfluences, c = m.cpu;
   if (c.last && c.last.every((v, i) => v === inf[i])) return;       // nothing changed
   c.last = Array.from(inf);

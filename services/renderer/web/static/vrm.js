@@ -14,12 +14,18 @@
 //   the turn, served in /contract.js from the desktop's vrm_pose.NECK_SHARE), not the whole model; the model moves with the head's
 //   translation as a GLB avatar does.
 //
+// - on a software rasteriser (audience.js: soft) the morph targets are blended in JavaScript
+//   (avatar.js: morphOnCpu, the few active targets instead of the shader's loop over all of
+//   them at every vertex), only when an influence changed, and a model without material binds
+//   trades its physically based materials for Lambert ones, as GLB avatars do there.
+//
 // window.ez3dAvatar (audience.js) reads the state back: debug(av).
 import * as THREE from "three";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
 import { VRMLoaderPlugin, VRMUtils } from "@pixiv/three-vrm";
 import { POSE, VRM } from "/contract.js";
 import { binding, canonical } from "/static/names.js";
+import { cpuBlend, morphOnCpu } from "/static/avatar.js";
 
 const CM = 0.01;                       // the solver's t is in cm, a VRM in metres
 const BODY_M = 0.8;                    // a model taller than this is a body: frame its head
@@ -39,7 +45,21 @@ export function isVrm(buffer) {
   } catch { return false; }
 }
 
-export async function loadVrm(buffer) {
+// the cheaper Lambert model for a physically based material (on a software rasteriser)
+function lambert(old) {
+  const m = new THREE.MeshLambertMaterial({
+    color: old.color, map: old.map, vertexColors: old.vertexColors, side: old.side, transparent: old.transparent,
+    opacity: old.opacity, alphaTest: old.alphaTest, emissive: old.emissive, emissiveMap: old.emissiveMap,
+  });
+  m.name = old.name;
+  return m;
+}
+
+function materialBound(em) {
+  return (em?.expressions || []).some((e) => e.binds.some((b) => !b.primitives && b.material));
+}
+
+export async function loadVrm(buffer, { soft = false } = {}) {
   const loader = new GLTFLoader();
   loader.register((parser) => new VRMLoaderPlugin(parser));
   const gltf = await loader.parseAsync(buffer, "");
@@ -66,6 +86,16 @@ export async function loadVrm(buffer) {
     }
     if (Object.keys(bind).length) morphs.push({ mesh: o, bind });
   });
+  const cpu = [];                                // software rasteriser: morphs blended here
+  if (soft) {
+    const cheap = !materialBound(em);
+    vrm.scene.traverse((o) => {
+      if (!o.isMesh) return;
+      if (cheap && o.material?.isMeshStandardMaterial) { const old = o.material; o.material = lambert(old); old.dispose(); }
+      if (o.geometry.morphAttributes.position?.length) cpu.push({ mesh: o });
+    });
+    morphOnCpu({ meshes: cpu });
+  }
   const arkit = new Set([...Object.keys(expressions), ...morphs.flatMap((m) => Object.keys(m.bind))]);
   const perfectSync = arkit.size > 0;
   const presets = Object.keys(VRM.presets).filter((n) => n !== "neutral" && em?.getExpression(n));
@@ -94,7 +124,7 @@ export async function loadVrm(buffer) {
   return {
     kind: "vrm", vrm, gltf, root: holder, model, rest: model.position.clone(), size,
     version: vrm.meta?.metaVersion === "0" ? "0" : "1", flip: vrm.meta?.metaVersion === "0",
-    perfectSync, expressions, morphs, presets, lookAt, head, neck, rawHead, restHead, applied,
+    perfectSync, expressions, morphs, presets, lookAt, head, neck, rawHead, restHead, applied, cpu,
     pose: new THREE.Quaternion(), meshes: [],
     names: perfectSync ? [...arkit] : presets,
   };
@@ -145,6 +175,7 @@ export function applyVrm(av, weights, presets, head, rest, k, dt) {
   for (const { mesh, bind } of av.morphs) {      // after the update: it resets the bound morphs
     for (const n in bind) for (const i of bind[n]) mesh.morphTargetInfluences[i] = weights[n] ?? 0;
   }
+  for (const m of av.cpu) cpuBlend(m);
   return av.pose.angleTo(id) > 1e-3;             // still turning back
 }
 
