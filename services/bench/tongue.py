@@ -28,7 +28,6 @@ def add_arguments(p) -> None:
 
 def measure(folder: Path, repeat: int) -> dict:
     import cv2
-
     from ez3d.bench.solvers import TWENTE_MOMENTS
     from ez3d.solver.core import score_fusion, tongue, trackers
     from ez3d.solver.expression.poses import MIN_SCORE_SPAN

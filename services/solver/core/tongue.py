@@ -60,13 +60,13 @@ ABOVE_CORNERS = -0.04                     # the search stops this far above the 
 FULL_AREA = 0.08                          # IOD²: a tongue fully out (0.06–0.08 on the Twente frames)
 MIN_CONTRAST = 0.03                       # lip − skin redness floor (lips as pale as skin)
 
-_W, _H = int(round((BOX[1] - BOX[0]) * PX)), int(round((BOX[3] - BOX[2]) * PX))
+_W, _H = round((BOX[1] - BOX[0]) * PX), round((BOX[3] - BOX[2]) * PX)
 _Y, _X = np.mgrid[0:_H, 0:_W]
 _CX, _CY = _X / PX + BOX[0], _Y / PX + BOX[2]
 _SKIN = ((np.abs(_CX) > 0.3) & (np.abs(_CX) < 0.55) & (_CY > -0.3) & (_CY < -0.05)).ravel()
 _BELOW = _CY > ABOVE_CORNERS
 _LOG = np.log(np.arange(256, dtype=np.float32) + 4.0)      # log of a channel value (+4: dark noise)
-_ORIGIN = (int(round(-BOX[0] * PX)), int(round(-BOX[2] * PX)))
+_ORIGIN = (round(-BOX[0] * PX), round(-BOX[2] * PX))
 
 
 @dataclass(frozen=True)
@@ -140,7 +140,7 @@ def measure(image: np.ndarray, xy: np.ndarray, rgb: bool = True) -> TongueView:
 
     half = float(np.hypot(*(p[CORNERS[1]] - p[CORNERS[0]]))) / 2.0
     zone = lip.copy()
-    cv2.ellipse(zone, _ORIGIN, (int(round(half + CORNER_MARGIN * PX)), int(round(LIP_HEIGHT * PX))), 0, 0, 360, 1, -1)
+    cv2.ellipse(zone, _ORIGIN, (round(half + CORNER_MARGIN * PX), round(LIP_HEIGHT * PX)), 0, 0, 360, 1, -1)
     beyond = cv2.distanceTransform(1 - zone, cv2.DIST_L2, 3)
     # regions of tongue colour below the corners, beyond the mouth zone, that reach the zone and
     # hold a clearly red pixel

@@ -12,7 +12,6 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-
 from ez3d.shared.calibfile import ideal_rig
 from ez3d.solver.core import score_fusion, tongue
 from ez3d.solver.core.modes import SolverModes, allowed, default_mode
