@@ -89,6 +89,13 @@ def test_the_score_holds_under_other_light():
             assert tongue.score(img, lm) == pytest.approx(base, abs=0.15)
 
 
+def test_the_score_holds_on_a_smaller_face():
+    lm = landmarks()[:, :2]
+    for t in (None, "down", "side"):
+        small = cv2.resize(face(t), None, fx=0.4, fy=0.4, interpolation=cv2.INTER_AREA)   # 48 px between the eyes
+        assert tongue.score(small, lm * 0.4) == pytest.approx(tongue.score(face(t), lm), abs=0.15)
+
+
 def test_teeth_and_a_dark_open_mouth_are_not_a_tongue():
     lm = landmarks(gap=9.0)[:, :2]
     assert tongue.score(face(None, gap=9.0, teeth=True), lm) < 0.15
