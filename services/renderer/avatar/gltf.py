@@ -34,7 +34,7 @@ MAX_TARGETS = 1024
 MAX_DELTA_VALUES = 200_000_000   # targets × vertices × 3 of the whole avatar (800 MB of float32)
 FLOAT, UINT32, UINT16, UINT8, INT16, INT8 = 5126, 5125, 5123, 5121, 5122, 5120
 _DTYPE = {FLOAT: np.float32, UINT32: np.uint32, UINT16: np.uint16, UINT8: np.uint8, INT16: np.int16, INT8: np.int8}
-_NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
+_NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 SPARSE_EPS_POS = 1e-5        # cm: a morph target's vertices that move less are stored as zero
 SPARSE_EPS_NRM = 1e-4
 

@@ -16,10 +16,14 @@ instead of the whole model turning about :func:`~ez3d.renderer.pose.pivot`:
 VRM's rest pose has no bone rotation (1.0 requires it; the 0.x files EZ3D writes and reads the
 same), so a bone's turn in the avatar's axes is its local one.
 
-**Skinned meshes** (most models made in VRoid Studio, the shared samples) sit at the scene root
-and follow bones through joint weights; the desktop draws them in their bind pose without
-skinning, so for them (:func:`head_parts` finds no vertex under the bones) the whole model turns
-as before.
+**Skinned meshes** (most models made in VRoid Studio) sit at the scene root and follow bones
+through joint weights. Their vertices are put in the rest pose by their skin
+(:func:`skin_rest`: ``Σ w · world(joint) · inverseBind(joint)``), and each joint's weight goes to
+the group of the deepest of the bones above it (:func:`group_weights`: a hair or jaw joint under
+the head to the head, the upper chest to the body); the renderer blends the groups' matrices by
+those weights (linear blend skinning over the five groups), exact while every other bone stays
+at rest, as it does here (no arms, no spring bones). A model where no vertex hangs on the head
+or neck turns whole about the pivot, as before.
 """
 from __future__ import annotations
 
@@ -61,30 +65,66 @@ def bone_group(doc: dict, bones: dict[str, int]):
     return group
 
 
-def head_parts(ranges: list[tuple[int, int, int]], world: dict, bones: dict[str, int], scale) -> dict | None:
-    """The ``meta["vrm"]["head"]`` entry: ``{"ranges": [[start, end, group]], "neck": [x, y, z]
-    | None, "head": [x, y, z], "leftEye": ..., "rightEye": ...}`` (cm, avatar axes; ``scale``
-    turns metres into them; an eye only where a vertex hangs on it), or
-    ``None`` when no vertex hangs on the head or neck bone (the whole model turns)."""
-    ranges = [[int(s), int(e), int(g)] for s, e, g in ranges if g and e > s]
-    if not ranges or "head" not in bones or bones["head"] not in world:
+def skin_rest(joints: np.ndarray, weights: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    """``(n, 4, 4)``: each vertex's rest-pose matrix, ``Σ_k weights[:, k] · rest[joints[:, k]]``
+    (``rest``: per joint ``world · inverseBindMatrix``; weights normalised to sum 1)."""
+    w = np.asarray(weights, np.float64)
+    total = w.sum(1, keepdims=True)
+    w = np.where(total > 0, w / np.where(total > 0, total, 1.0), np.eye(w.shape[1])[0])
+    return np.einsum("nk,nkij->nij", w, rest[joints])
+
+
+def group_weights(joints: np.ndarray, weights: np.ndarray, joint_group: np.ndarray) -> np.ndarray:
+    """``(n, 5) float32``: each vertex's weight per :data:`GROUPS` (normalised), its joints'
+    weights summed by their group (``joint_group``: per joint)."""
+    w = np.asarray(weights, np.float64)
+    total = w.sum(1, keepdims=True)
+    w = np.where(total > 0, w / np.where(total > 0, total, 1.0), np.eye(w.shape[1])[0])
+    out = np.zeros((len(w), len(GROUPS)))
+    g = joint_group[joints]
+    for k in range(w.shape[1]):
+        np.add.at(out, (np.arange(len(w)), g[:, k]), w[:, k])
+    return out.astype(np.float32)
+
+
+def head_parts(groups: np.ndarray, world: dict, bones: dict[str, int], scale) -> dict | None:
+    """The ``meta["vrm"]["head"]`` entry from each vertex's ``(n, 5)`` group weights:
+    ``{"weights": (n, 4) float32 (neck, head, leftEye, rightEye; the body has the rest),
+    "ranges": [[start, end, group]] (the runs hanging wholly on one bone), "neck": [x, y, z] |
+    None, "head": [x, y, z], "leftEye": ..., "rightEye": ...}`` (cm, avatar axes; ``scale``
+    turns metres into them; an eye only where a vertex hangs on it), or ``None`` when no vertex
+    hangs on the head or neck (the whole model turns)."""
+    G = np.asarray(groups, np.float32)
+    if not len(G) or not G[:, 1:].any() or "head" not in bones or bones["head"] not in world:
         return None
 
     def at(b):
         return [float(v) for v in world[bones[b]][:3, 3] * scale] if b in bones and bones[b] in world else None
-    out = {"ranges": ranges, "neck": at("neck"), "head": at("head")}
+    whole = np.where(G.max(1) > 0.999, G.argmax(1), -1)
+    cut = np.flatnonzero(np.diff(whole)) + 1
+    ranges = [[int(a), int(b), int(whole[a])] for a, b in zip(np.r_[0, cut], np.r_[cut, len(G)]) if whole[a] > 0]
+    out = {"weights": np.ascontiguousarray(G[:, 1:]), "ranges": ranges, "neck": at("neck"), "head": at("head")}
     for g, eye in ((3, "leftEye"), (4, "rightEye")):
-        if any(k == g for _, _, k in ranges):
+        if G[:, g].any():
             out[eye] = at(eye)
     return out
 
 
 def vertex_groups(parts: dict, n: int) -> np.ndarray:
-    """``(n,) float32``: each vertex's group (:data:`GROUPS`) from ``parts["ranges"]``."""
-    g = np.zeros(n, np.float32)
+    """``(n,) float32``: each vertex's strongest group (:data:`GROUPS`)."""
+    W = vertex_weights(parts, n)
+    G = np.c_[1.0 - W.sum(1), W]
+    return G.argmax(1).astype(np.float32)
+
+
+def vertex_weights(parts: dict, n: int) -> np.ndarray:
+    """``(n, 4) float32``: each vertex's weights on the neck, head and eye groups."""
+    if "weights" in parts:
+        return np.asarray(parts["weights"], np.float32)
+    W = np.zeros((n, 4), np.float32)
     for s, e, k in parts["ranges"]:
-        g[s:e] = k
-    return g
+        W[s:e, k - 1] = 1.0
+    return W
 
 
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:

@@ -2,9 +2,9 @@
 
 A VRM model is usually several meshes (face, eyes, teeth, hair, body) with morph targets on
 some of them, placed by a node hierarchy. Here every triangle primitive of every mesh node in
-the scene is merged into one vertex array, placed by its node's world transform; skinned meshes
-are taken in their bind pose (their vertices as stored: the body stands in the pose it was
-modelled in). Metres become cm, and a 0.x model (which faces −z) is turned 180° about y so
+the scene is merged into one vertex array, placed by its node's world transform, or a skinned
+mesh's by its skin in the rest pose (:func:`~.vrm_pose.skin_rest`), each vertex keeping its
+weights on the head, neck and eye bones (:func:`~.vrm_pose.group_weights`). Metres become cm, and a 0.x model (which faces −z) is turned 180° about y so
 that it faces +z as every EZ3D avatar does.
 
 The avatar's shapes are the model's **expressions**: each preset (by its VRM 1.0 name:
@@ -26,14 +26,14 @@ when the presets bind no morph). Kept beside them:
   mode, MToon's shade), ``meta["draws"]`` (each primitive's run of faces and its material),
   ``meta["images"]`` (decoded) and ``uvs`` (the UV set the base texture names); the vertex
   colours are COLOR_0 alone (white without it), the factor is applied when drawn;
-- ``meta["vrm"]["head"]``: which vertices hang on the head, neck and eye bones
+- ``meta["vrm"]["head"]``: how much each vertex hangs on the head, neck and eye bones
   (:mod:`.vrm_pose`), and ``meta["vrm"]["lookAt"]``: its type and range maps (:mod:`.vrm_look`);
 - ``meta["vrm"]["meta"]``: the file's own meta object (:func:`~.loader.load_avatar` refuses
   what :mod:`.vrm_meta` refuses).
 
-Not drawn on the desktop: skinning (a skinned model turns whole with the head, its eye bones
-do not turn), spring bones, outlines, MToon's rim, matcap, emission and UV animation, normal
-maps, textures other than the base colour's.
+Not drawn on the desktop: any bone but the neck, head and eyes moving (the body stays in its
+rest pose), spring bones, outlines, MToon's rim, matcap, emission and UV animation, normal maps,
+textures other than the base colour's.
 """
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ from .gltf import MAX_DELTA_VALUES, MAX_GLB_BYTES, MAX_TARGETS, _Doc, parse
 from .materials import decode_image, material_binds, read_material
 from .model import Avatar
 from .vrm_look import look_spec
-from .vrm_pose import bone_group, head_parts, human_bones
+from .vrm_pose import GROUPS, bone_group, group_weights, head_parts, human_bones, skin_rest
 from .vrm_presets import FROM_VRM0, PRESETS
 
 M_TO_CM = 100.0
@@ -91,7 +91,7 @@ class _Parts:
     """The merged vertex arrays and, per (node, morph target), where its deltas go."""
 
     def __init__(self):
-        self.V, self.F, self.C, self.UV = [], [], [], []
+        self.V, self.F, self.C, self.UV, self.G = [], [], [], [], []
         self.n = 0
         self.materials: dict[int | None, int] = {}      # file's material -> index in :attr:`mats`
         self.mats: list[dict] = []
@@ -101,7 +101,9 @@ class _Parts:
         self.target_names: dict[tuple[int, int], str] = {}
         self.double_sided = False
 
-    def add_node(self, d: _Doc, node: int, mesh: dict, M: np.ndarray) -> None:
+    def add_node(self, d: _Doc, node: int, mesh: dict, M: np.ndarray, group: int, skin: tuple | None = None) -> None:
+        """Adds ``mesh``'s triangle primitives placed by ``M``, hanging wholly on ``group``, or
+        (``skin``: ``(rest matrices per joint, group per joint)``) skinned to its joints."""
         lin, off = M[:3, :3], M[:3, 3]
         names = (mesh.get("extras") or {}).get("targetNames")
         for pr in mesh.get("primitives", []):
@@ -126,6 +128,17 @@ class _Parts:
             UV = d.accessor(uv).astype(np.float32)[:, :2] if uv is not None else np.zeros((len(V), 2), np.float32)
             if len(UV) != len(V) or len(C) != len(V):
                 raise ValueError(f"mesh {mesh.get('name')!r}: attributes of different lengths")
+            if skin is not None and "JOINTS_0" in a and "WEIGHTS_0" in a:
+                J = d.accessor(a["JOINTS_0"]).astype(np.int64)[:, :4]
+                Wj = d.accessor(a["WEIGHTS_0"]).astype(np.float64)[:, :4]
+                if J.shape != Wj.shape or len(J) != len(V) or (J.size and (J.min() < 0 or J.max() >= len(skin[0]))):
+                    raise ValueError(f"mesh {mesh.get('name')!r}: bad joints or weights")
+                Mv = skin_rest(J, Wj, skin[0])
+                V = np.einsum("nij,nj->ni", Mv[:, :3, :3], V) + Mv[:, :3, 3]
+                self.G.append(group_weights(J, Wj, skin[1]))
+            else:
+                Mv = None
+                self.G.append(np.eye(len(GROUPS), dtype=np.float32)[np.full(len(V), group if skin is None else 0)])
             if np.linalg.det(lin) < 0:                  # a mirroring node turns the winding over
                 F = F.reshape(-1, 3)[:, ::-1].reshape(-1)
             self.V.append(V @ lin.T + off)
@@ -147,6 +160,8 @@ class _Parts:
                 D = d.accessor(t["POSITION"]).astype(np.float64)[:, :3]
                 if D.shape != V.shape:
                     raise ValueError(f"morph target {k} has {len(D)} values for {len(V)} vertices")
+                if Mv is not None:
+                    D = np.einsum("nij,nj->ni", Mv[:, :3, :3], D)
                 self.targets.setdefault((node, k), []).append((self.n, D @ lin.T))
                 self.target_names.setdefault((node, k), str(tnames[k]) if k < len(tnames)
                                              else f"{mesh.get('name', 'mesh')}.{k}")
@@ -209,14 +224,12 @@ def avatar_from_vrm(d: _Doc, name: str, source: str) -> Avatar:
         world = world_matrices(d.doc)
         bones = human_bones(ext, version)
         group = bone_group(d.doc, bones)
-        ranges = []
         for i in sorted(world):
             node = d.doc["nodes"][i]
             if "mesh" in node:
-                M = np.eye(4) if "skin" in node else world[i]        # skinned: the bind pose
-                start = parts.n
-                parts.add_node(d, i, d.doc["meshes"][node["mesh"]], M)
-                ranges.append((start, parts.n, 0 if "skin" in node else group(i)))
+                skin = _skin(d, d.doc["skins"][node["skin"]], world, group) if "skin" in node else None
+                M = np.eye(4) if skin is not None else world[i]      # skinned: its joints place it
+                parts.add_node(d, i, d.doc["meshes"][node["mesh"]], M, group(i), skin)
         if not parts.V:
             raise AvatarError(f"{where}: holds no mesh with triangles")
         exprs = _expressions(ext, version, d.doc)
@@ -267,7 +280,7 @@ def avatar_from_vrm(d: _Doc, name: str, source: str) -> Avatar:
     if binds:
         meta["vrm"]["material_binds"] = binds
     meta.update(materials=parts.mats, draws=parts.draws, images=images)
-    head = head_parts(ranges, world, bones, turn)
+    head = head_parts(np.concatenate(parts.G), world, bones, turn)
     if head is not None:
         meta["vrm"]["head"] = head
     if parts.double_sided:
@@ -279,6 +292,19 @@ def avatar_from_vrm(d: _Doc, name: str, source: str) -> Avatar:
                       np.concatenate(parts.UV), meta=meta)
     except ValueError as e:
         raise AvatarError(f"{where}: {e}") from None
+
+
+def _skin(d: _Doc, skin: dict, world: dict, group) -> tuple[np.ndarray, np.ndarray]:
+    """``(rest, groups)``: per joint ``world · inverseBindMatrix`` and its :data:`GROUPS` index."""
+    joints = [int(j) for j in skin["joints"]]
+    if "inverseBindMatrices" in skin:
+        ibm = d.accessor(skin["inverseBindMatrices"]).astype(np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
+        if len(ibm) < len(joints):
+            raise ValueError(f"a skin with {len(joints)} joints has {len(ibm)} inverse bind matrices")
+    else:
+        ibm = np.tile(np.eye(4), (len(joints), 1, 1))
+    rest = np.stack([world.get(j, np.eye(4)) @ ibm[k] for k, j in enumerate(joints)])
+    return rest, np.array([group(j) for j in joints], np.int64)
 
 
 def _image_bytes(d: _Doc, i: int) -> bytes:

@@ -35,7 +35,7 @@ import numpy as np
 
 from ..avatar.blend import ACTIVE_EPS, Blender
 from ..avatar.model import Avatar, WeightMap, cullable
-from ..avatar.vrm_pose import bone_matrices, vertex_groups
+from ..avatar.vrm_pose import bone_matrices, vertex_weights
 from ..pose import model_matrix, pivot
 from .shading import MAX_ACTIVE, TEX_WIDTH, shaders
 from .surfaces import Surfaces, needs
@@ -107,7 +107,7 @@ class Scene:
         self.vbo_col = ctx.buffer(col.astype(np.float32).tobytes())
         self.head_parts = (avatar.meta.get("vrm") or {}).get("head")
         bones = self.head_parts is not None
-        attrs = [(ctx.buffer(vertex_groups(self.head_parts, V).tobytes()), "1f", "in_bone")] if bones else []
+        attrs = [(ctx.buffer(vertex_weights(self.head_parts, V).tobytes()), "4f", "in_bones")] if bones else []
         textured, toon = needs(avatar)
         textured = textured and avatar.uvs is not None
         if textured:

@@ -68,11 +68,11 @@ def shaders(blend: str, shading: str, bones: bool = False, textured: bool = Fals
     """Vertex and fragment shader sources: morphing in the shader (``blend="gpu"``) or not,
     lighting per pixel or per vertex (``shading="vertex"``: a software rasteriser's fragments
     cost CPU; on a mesh as dense as a production head the picture is the same), one model
-    matrix or five picked per vertex (``bones``: body, neck, head, the eyes;
+    matrix or five blended per vertex by its weights (``bones``: body, neck, head, the eyes;
     :mod:`~ez3d.renderer.avatar.vrm_pose`), a base texture (``textured``) and MToon materials
     (``toon``)."""
     head = "#version 330\n" + ("#define TEXTURED\n" if textured else "")
-    model = ("uniform mat4 models[5]; in float in_bone;" if bones else "uniform mat4 model;")
+    model = ("uniform mat4 models[5]; in vec4 in_bones;" if bones else "uniform mat4 model;")
     vs = [head, f"uniform mat4 viewproj; {model} uniform vec3 eye;",
           "in vec3 in_pos; in vec3 in_normal; in vec3 in_color;"]
     if textured:
@@ -90,7 +90,8 @@ def shaders(blend: str, shading: str, bones: bool = False, textured: bool = Fals
     if textured:
         vs.append("    v_uv = in_uv;")
     if bones:
-        vs.append("    mat4 model = models[int(in_bone + 0.5)];")
+        vs.append("    vec4 b = in_bones; mat4 model = models[0] * (1.0 - b.x - b.y - b.z - b.w) + models[1] * b.x\n"
+                  "        + models[2] * b.y + models[3] * b.z + models[4] * b.w;")
     if blend == "gpu":
         vs.append("    morph(p, n);")
     vs.append("    vec4 world = model * vec4(p, 1.0);\n    gl_Position = viewproj * world;")

@@ -140,4 +140,6 @@ def test_the_default_avatar_is_its_vrm_cached_once_per_code_version(tmp_path):
     assert np.array_equal(again.vertices, av.vertices) and again.shape_names == av.shape_names
     assert built < 6.0 and cached < 2.0, (built, cached)         # ~1 s and ~0.1 s on an idle 2-core machine
     mem = load_avatar(None)                                       # no cache dir: built in memory
-    assert np.array_equal(mem.vertices, av.vertices) and mem.meta["vrm"]["head"] == av.meta["vrm"]["head"]
+    h, h0 = mem.meta["vrm"]["head"], av.meta["vrm"]["head"]
+    assert np.array_equal(mem.vertices, av.vertices) and h["ranges"] == h0["ranges"] and h["head"] == h0["head"]
+    assert np.array_equal(h["weights"], h0["weights"])
