@@ -7,7 +7,8 @@ threads: MediaPipe releases the GIL; ``track_left``/``track_right`` each tracker
 tongueOut's mode is ``detector``: its score joins that view's tracker scores).
 
 Per frame, after the head pose: the features of the rules (:mod:`.rules`) on the
-head-frame face, the tracker scores of both views fused (:mod:`.score_fusion`), then every ARKit shape
+head-frame face with each half's visibility (:mod:`.visibility`, from the face's yaw in each view,
+which the pose gives), the tracker scores of both views fused by that yaw (:mod:`.score_fusion`), then every ARKit shape
 from the solver its mode names (:mod:`.modes`), calibrated with the active expression
 calibration (a performer profile's, or the running auto-calibration's), then the filter bank.
 
@@ -38,7 +39,7 @@ from ez3d.shared.names import ARKIT_52
 from ez3d.solver.expression.auto import AutoCalibrator
 from ez3d.solver.expression.table import ExpressionCalibration
 
-from . import headpose, landmarks68, rules, score_fusion, triangulation
+from . import headpose, landmarks68, rules, score_fusion, triangulation, visibility
 from . import tongue
 from .filters import FilterBank
 from .modes import SolverModes
@@ -275,8 +276,11 @@ class StereoPipeline:
 
         t4 = time.perf_counter()
         head = res.pose.to_head(res.points68)
+        seen = [(c, r) for c, r in zip(self._centres(), (rl, rr)) if r.ok]
+        yaws = visibility.view_yaws(res.pose.R, res.pose.t, [c for c, _ in seen])   # per view, from the pose
         res.distances = rules.features(head, head_mesh)
-        res.scores = score_fusion.fuse((r.scores, r.quality, r.frontal, r.yaw_deg) for r in (rl, rr) if r.ok)
+        res.distances.update(visibility.half_visibility(yaws))
+        res.scores = score_fusion.fuse((r.scores, r.quality, score_fusion.frontality(y), y) for (_, r), y in zip(seen, yaws))
         if self.auto is not None and not res.mono:
             self.auto.update(t, res.distances, res.scores)
         res.raw_weights = solve_weights(res.distances, res.scores, self.active_calibration(), self.modes)
@@ -288,6 +292,11 @@ class StereoPipeline:
         res.ok = True
         self._last_weights, self._last_pose, self._last_ok_t = res.weights, res.pose, t
         return res
+
+    def _centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """Both cameras' centres in the left camera's frame (cm)."""
+        c = self.calib
+        return np.zeros(3), -np.asarray(c.R, float).T @ np.asarray(c.T, float).ravel()
 
     def _pose_views(self, rl: TrackResult, rr: TrackResult):
         """The views that saw the face, as ``(project, mesh pixels)`` for the head pose's

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import visibility
+
 # -- features ---------------------------------------------------------------------------------
 IBUG, MESH = "ibug", "mesh"
 
@@ -294,11 +296,15 @@ def rule_weights(feats: dict[str, float], table: dict[str, tuple[float, float]],
 
 def weights_from_features(feats: dict[str, float], table: dict[str, tuple[float, float]] | None = None,
                           shape_rule: dict[str, str] | None = None) -> dict[str, float]:
-    """``{ARKit name: weight}`` for every shape the ratio solver drives."""
+    """``{ARKit name: weight}`` for every shape the ratio solver drives. Where ``feats`` carry the
+    halves' visibility (:data:`.visibility.VISIBLE`, the pipeline's), the weights lean on the
+    half both views see (:func:`.visibility.lean`)."""
     table = DEFAULT_TABLE if table is None else table
     shape_rule = SHAPE_RULE if shape_rule is None else shape_rule
     rw = rule_weights(feats, table)
     out = {s: rw[r] for s, r in shape_rule.items() if r in rw}
+    if visibility.VISIBLE["left"] in feats:
+        out = visibility.lean(out, rw, feats)
     if "jaw_drop" in rw and "open_mouth" in rw:
         out["mouthClose"] = _clip01(rw["jaw_drop"] - rw["open_mouth"])
     return out

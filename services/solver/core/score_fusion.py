@@ -2,9 +2,10 @@
 normalised per performer.
 
 Fusion: each view's score counts with weight ``quality/10 × frontal`` (a view that sees the face
-turned away or poorly knows less), and a sided shape (``…Left``/``…Right``) also with how well that
-view sees *that* half of the face: the half turned away from a camera is foreshortened and partly
-hidden by the nose. MediaPipe's names are the performer's sides (checked: its ``mouthSmileLeft``
+turned away or poorly knows less; the pipeline gives :func:`frontality` of the face's yaw in each
+view from the stereo head pose, sharp enough that the more frontal view leads), and a sided shape
+(``…Left``/``…Right``) also with how well that view sees *that* half of the face: the half turned
+away from a camera is foreshortened and partly hidden by the nose. MediaPipe's names are the performer's sides (checked: its ``mouthSmileLeft``
 follows the performer's left mouth corner), as ARKit's are.
 
 Normalisation: the performer's calibrated score at neutral maps to 0 and at the pose's peak to 1
@@ -24,6 +25,11 @@ from ez3d.shared.names import ARKIT_52
 SCORED: tuple[str, ...] = tuple(n for n in ARKIT_52 if n != "tongueOut")
 
 
+# :func:`frontality`'s scale: measured best of 2, 5, 10, 20 and 1000 (no preference) on ez3d bench
+# expressions (learned at yaw ±30°: 0.100 / 0.079 against 0.136 / 0.101 with the tracker's own frontality).
+FRONTAL_TAU_DEG = 5.0
+
+
 def side_of(shape: str) -> str | None:
     """``left``/``right`` for a sided ARKit shape, else None."""
     if shape.endswith("Left"):
@@ -41,6 +47,13 @@ def side_visibility(yaw_deg: float, side: str) -> float:
     """
     away = yaw_deg if side == "left" else -yaw_deg
     return float(min(1.0, max(0.2, 1.0 - max(0.0, away - 10.0) / 50.0)))
+
+
+def frontality(yaw_deg: float) -> float:
+    """How frontally a view sees the face, from the face's yaw in it (the head pose's, not the
+    tracker's own, which reads −22° for −30°): ``exp(−|yaw|/FRONTAL_TAU_DEG)``, so of two views
+    17° apart (the thesis rig at 60 cm) the more frontal counts about 30 times as much."""
+    return math.exp(-abs(yaw_deg) / FRONTAL_TAU_DEG) if math.isfinite(yaw_deg) else 0.0
 
 
 def fuse(views) -> dict[str, float]:
@@ -76,7 +89,7 @@ def fuse(views) -> dict[str, float]:
 
 def _view_weights(quality: float, frontal: float, yaw_deg: float) -> dict[str | None, float]:
     """A view's weight in :func:`fuse` for an unsided shape (``None``) and for each side's."""
-    w = (quality / 10.0) * max(frontal, 0.05)
+    w = (quality / 10.0) * max(frontal, 1e-6)
     return {None: w, "left": w * side_visibility(yaw_deg, "left"), "right": w * side_visibility(yaw_deg, "right")}
 
 

@@ -111,7 +111,7 @@ def test_fusion_is_the_weighted_mean_of_the_views():
     got = score_fusion.fuse(views)
     for n in set().union(*(s for s, *_ in views)):
         side = score_fusion.side_of(n)
-        ws = [(q / 10.0) * max(f, 0.05) * (visibility(y, side) if side else 1.0) for s, q, f, y in views if n in s]
+        ws = [(q / 10.0) * max(f, 1e-6) * (visibility(y, side) if side else 1.0) for s, q, f, y in views if n in s]
         ref = sum(w * s[n] for w, (s, *_) in zip(ws, [v for v in views if n in v[0]])) / sum(ws)
         assert got[n] == pytest.approx(ref, rel=1e-15, abs=0)
 
