@@ -181,6 +181,8 @@ class Scene:
     def set_weights(self, weights: dict[str, float] | np.ndarray) -> None:
         """Per-frame weights: ARKit- or rig-named ``{name: value}``, or the rig's ``(S,)`` vector."""
         w = weights if isinstance(weights, np.ndarray) else self.weights(weights, self._w)
+        if w is weights and self.surfaces.binds:            # a vector: the material binds follow it
+            self.weights.expressions = dict(zip(self.avatar.shape_names, w.tolist()))
         if self.mode == "cpu":
             pos, nrm = self.blender(w, normalize=False)      # the shaders normalise
             self.vbo_pos.write(pos)

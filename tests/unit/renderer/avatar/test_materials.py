@@ -139,3 +139,7 @@ def test_base_colour_factor_and_a_colour_bind_tint_the_default(big, tmp_path):
     assert redder(red) > redder(base) + 30
     blue = draw(big, load_avatar(p), {"jawOpen": 1.0})
     assert bluer(blue) > bluer(base) + 30                                    # jawOpen binds the colour to blue
+    av = load_avatar(p)
+    vector = np.zeros(len(av.shape_names), np.float32)
+    vector[av.shape_names.index("jawOpen")] = 1.0                            # the sheet's way: a shape vector
+    assert np.abs(draw(big, av, vector) - blue).max() <= 2
