@@ -93,6 +93,9 @@ def test_default_vrm_follows_weights_by_arkit_name_and_turns_head_and_neck(site,
     page, errors = open_vrm(site, browser, name)
     info = page.evaluate("({v: ez3dAvatar.version, mode: ez3dAvatar.mode, n: ez3dAvatar.names.length})")
     assert info == {"v": version, "mode": "perfect-sync", "n": 52}
+    soft, cpu, materials = page.evaluate("[ez3d.software, ez3dAvatar.cpuMorphs, ez3dAvatar.materials()]")
+    if soft:                           # software WebGL: morphs blended in JavaScript, Lambert materials
+        assert cpu >= 1 and materials == ["MeshLambertMaterial"], (cpu, materials)
     # perfect sync: the 52 drive the ARKit-named expressions one to one (and so their morphs)
     a = math.radians(20)
     bus.weights = {"jawOpen": 1.0, "eyeBlinkLeft": 0.8}

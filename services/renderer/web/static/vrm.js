@@ -189,6 +189,8 @@ export function debug(av) {
   const quat = (o) => (o ? o.quaternion.toArray() : null);
   return {
     kind: "vrm", version: av.version, mode: av.perfectSync ? "perfect-sync" : "presets", names: av.names,
+    cpuMorphs: av.cpu.length,                    // meshes whose morphs are blended here (software WebGL)
+    materials: () => { const m = new Set(); av.vrm.scene.traverse((o) => { if (o.isMesh) m.add(o.material.type); }); return [...m]; },
     expressions: () => Object.fromEntries((em?.expressions || []).map((e) => [e.expressionName, e.weight])),
     applied: () => ({ ...av.applied }),
     influences: () => {
