@@ -143,3 +143,18 @@ def test_base_colour_factor_and_a_colour_bind_tint_the_default(big, tmp_path):
     vector = np.zeros(len(av.shape_names), np.float32)
     vector[av.shape_names.index("jawOpen")] = 1.0                            # the sheet's way: a shape vector
     assert np.abs(draw(big, av, vector) - blue).max() <= 2
+
+
+@pytest.mark.parametrize("blend,shading", [("gpu", "vertex"), ("cpu", "pixel"), ("gpu", "pixel")])
+def test_every_shader_variant_draws_the_textured_samples_alike(big, blend, shading):
+    from ez3d.renderer.desktop.app import read_pixels
+    from ez3d.renderer.desktop.scene import Scene
+    ctx, fbo = big
+    for sample in (need(OVERRIDES), need(MTOON)):
+        av = load_avatar(sample)
+        frames = []
+        for b, s in (("cpu", "vertex"), (blend, shading)):
+            Scene(ctx, av, SIZE, b, shading=s).draw({"mouthSmileLeft": 1.0, "mouthSmileRight": 1.0})
+            ctx.finish()
+            frames.append(read_pixels(fbo, SIZE).astype(int))
+        assert (np.abs(frames[0] - frames[1]).max(2) > 30).mean() < 0.002, sample.name
