@@ -33,7 +33,8 @@ Truth: the performer's rendered weights, each run with each of its shape sets (`
 FaceKit's shapes, independent of MediaPipe), every figure per set (``results_by_shapes``,
 ``must_show``: issue 13's figures); and the truth's 68 landmarks (``truth.py``, the
 MediaPipe-refined head: "MediaPipe-refined truth"); where the truth also carries the independent
-landmarks (``landmarks3d_independent``: dlib's points anchored to the skin, the built-in photos)
+landmarks (``landmarks3d_independent``: dlib's points anchored to the skin; the built-in photos
+ship theirs, any other photo gets dlib's at run time when ``dlib-bin`` is installed)
 the 3D error against them too (``<rig>/independent``). Figures: :mod:`.expression_metrics`.
 """
 from __future__ import annotations
@@ -148,6 +149,13 @@ def run_take(photo, scr, rigs: dict, effects: str, fps: float = 30.0, frames: in
     first = next(iter(rigs.values()))
     cache = Path(tempfile.gettempdir()) / "ez3d-bench-expressions"
     perf = Performer(photo=photo, script=scr, rig=first, effects=effects, fps=fps, cache_dir=cache, shapes=shapes)
+    if perf.anchors is None:              # a photo without shipped anchors: dlib's, when it is here
+        from ez3d.capture.faces import load_photo
+        from ez3d.capture.performer.ict_shapes import detected
+        try:
+            perf.anchors = detected(load_photo(photo), perf.face.model)
+        except ValueError as e:
+            _log(f"no independent landmarks for {photo}: {e}")
     kind = tracker_kind or trackers.DEFAULT
     tl, tr = trackers.make(kind, name="left"), trackers.make(kind, name="right")
     mono = trackers.make("mediapipe", name="mono-left") if mono_kind == "mediapipe" else None

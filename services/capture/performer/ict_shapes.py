@@ -119,6 +119,16 @@ def load(name: str, record: dict) -> dict[str, np.ndarray] | None:
     return fields
 
 
+def detected(photo: np.ndarray, model) -> A.Anchors | None:
+    """dlib's 68 points on a photo without shipped anchors, lifted onto its head (None without
+    dlib; ValueError when it finds no face)."""
+    if not A.have_detector():
+        return None
+    px = A.detect68(photo)
+    ids, bary, _ = A.lift_points(model, px)
+    return A.Anchors(ids, bary, px, source="detected at run time")
+
+
 def fields_for(name: str, photo: np.ndarray, model, record: dict, folder: Path = ICT_DIR) -> dict[str, np.ndarray]:
     """The ICT shapes for a performer head: shipped (built-in faces) or derived now (needs the
     ICT folder, and for a photo without shipped anchors dlib). RuntimeError when neither."""
@@ -127,11 +137,8 @@ def fields_for(name: str, photo: np.ndarray, model, record: dict, folder: Path =
         return got
     if not available(folder):
         raise RuntimeError(f"no shipped ICT shapes for {name or 'this photo'} and no ICT FaceKit at {folder}")
-    anchors = A.load(name, photo, model, record)
+    anchors = A.load(name, photo, model, record) or detected(photo, model)
     if anchors is None:
-        if not A.have_detector():
-            raise RuntimeError("ICT shapes for a new photo need its 68 anchors: dlib-bin and face-recognition-models")
-        ids, bary, _ = A.lift_points(model, A.detect68(photo))
-        anchors = A.Anchors(ids, bary, np.zeros((68, 2)))
+        raise RuntimeError("ICT shapes for a new photo need its 68 anchors: dlib-bin and face-recognition-models")
     log.info("transferring the ICT FaceKit's expressions onto this head")
     return derive(model, anchors, folder)[0]
