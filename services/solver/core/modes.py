@@ -18,10 +18,14 @@ from .tongue import SHAPES as DETECTED
 # ``detector``: a detector of our own on the views' images (tongueOut: :mod:`.tongue`).
 MODES = ("ratio", "learned", "detector", "off")
 
-# Shapes where the ratio rule measured better than the learned score (docs/solver.md): the
-# smiles, whose metric lip width stays right where the tracker's score saturates on a face that
-# smiles at rest (MAE 0.01–0.09 against 0.10–0.25 on the synthetic performer's takes).
-RATIO_WINS: tuple[str, ...] = ("mouthSmileLeft", "mouthSmileRight")
+# Shapes where the ratio rule measured better than the learned score: ez3d bench expressions, the
+# ICT shapes' truth (independent of MediaPipe), all 14 head conditions, three photos, a user's
+# calibration (docs/solver.md "The default per shape"). Mean error, ratio against learned: smiles
+# 0.043 / 0.041 against 0.064 / 0.056, browInnerUp 0.063 / 0.092, browOuterUp 0.071 / 0.070
+# against 0.113 / 0.145, mouthPucker 0.071 / 0.092. jawOpen (0.029 / 0.022) and the blinks
+# (0.108 / 0.055) stay learned, as does every shape the bench does not measure.
+RATIO_WINS: tuple[str, ...] = ("mouthSmileLeft", "mouthSmileRight", "browInnerUp", "browOuterUpLeft",
+                               "browOuterUpRight", "mouthPucker")
 
 
 def default_mode(shape: str) -> str:

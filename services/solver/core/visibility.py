@@ -19,7 +19,7 @@ How the ratio weights use it (:func:`lean`):
   the near corner's rule holds (0.10–0.14);
 - **symmetric** shapes keep their rules on both halves at once (the lip width, both inner brows):
   measured, their near half alone was worse (mouthPucker 0.057 against 0.055, browInnerUp 0.071
-  against 0.066 over the bench's conditions): the pose's small errors move one half's offsets more
+  against 0.066 over ez3d bench expressions' conditions, builtin truth): the pose's small errors move one half's offsets more
   than they move a distance across the face.
 
 Plain Python: no I/O.
@@ -33,7 +33,8 @@ import numpy as np
 # Keys under which the pipeline puts the halves' visibility among a frame's features.
 VISIBLE = {"left": "visible_left", "right": "visible_right"}
 # Degrees a half may turn away from a view before it loses weight, and where it has lost it all
-# but FLOOR (measured, docs/solver.md "Per-shape defaults").
+# but FLOOR (of 10–25, 10–35, 5–30, 15–45 and 10–60°, the best: docs/solver.md "The default per
+# shape, measured").
 AWAY_START_DEG, AWAY_END_DEG, FLOOR = 10.0, 25.0, 0.05
 
 # Sided shapes whose own half has a rule of its own, better at a turned head than the rule they
