@@ -48,7 +48,8 @@ from .tracking import TrackResult
 
 @dataclass
 class FrameResult:
-    """One solved frame. ``distances``: the rules' features (cm, or unitless for gaze);
+    """One solved frame. ``distances``: the rules' features (cm, or unitless for gaze) and each
+    half's visibility (``visible_left``/``visible_right``, 0..1: :mod:`.visibility`);
     ``scores``: the tracker's scores fused over both views (raw, before normalisation);
     ``raw_weights``: every ARKit shape before filtering; ``weights``: after."""
 
