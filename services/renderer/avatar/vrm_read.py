@@ -22,9 +22,9 @@ when the presets bind no morph). Kept beside them:
   :class:`~.model.WeightMap` applies them, :mod:`.vrm_rules`);
 - ``meta["vrm"]["material_binds"]``: the expressions' material-colour and texture-transform
   binds (:mod:`.materials`);
-- ``meta["materials"]`` (base colour factor and texture with its texture transform, alpha
-  mode, MToon's shade), ``meta["draws"]`` (each primitive's run of faces and its material),
-  ``meta["images"]`` (decoded) and ``uvs`` (the UV set the base texture names); the vertex
+- ``meta["surfaces"]``: ``materials`` (base colour factor and texture with its texture
+  transform, alpha mode, MToon's shade), ``draws`` (each primitive's run of faces and its
+  material) and ``images`` (decoded); and ``uvs`` (the UV set the base texture names); the vertex
   colours are COLOR_0 alone (white without it), the factor is applied when drawn;
 - ``meta["vrm"]["head"]``: how much each vertex hangs on the head, neck and eye bones
   (:mod:`.vrm_pose`), and ``meta["vrm"]["lookAt"]``: its type and range maps (:mod:`.vrm_look`);
@@ -279,7 +279,7 @@ def avatar_from_vrm(d: _Doc, name: str, source: str) -> Avatar:
         meta["vrm"]["lookAt"] = look
     if binds:
         meta["vrm"]["material_binds"] = binds
-    meta.update(materials=parts.mats, draws=parts.draws, images=images)
+    meta["surfaces"] = {"materials": parts.mats, "draws": parts.draws, "images": images}
     head = head_parts(np.concatenate(parts.G), world, bones, turn)
     if head is not None:
         meta["vrm"]["head"] = head

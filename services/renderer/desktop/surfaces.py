@@ -2,7 +2,7 @@
 per image, and one draw per run of faces sharing a material, with that material's uniforms.
 
 Opaque and alpha-masked materials are drawn first, blended ones last (no sorting among them).
-An avatar without ``meta["materials"]`` (OBJ pose sets, plain GLB) is one draw of a white
+An avatar without ``meta["surfaces"]`` (OBJ pose sets, plain GLB) is one draw of a white
 material, the vertex colours alone.
 """
 from __future__ import annotations
@@ -18,7 +18,7 @@ _PLAIN = {"factor": [1.0, 1.0, 1.0, 1.0], "texture": None, "alpha": "OPAQUE", "c
 
 def needs(avatar) -> tuple[bool, bool]:
     """``(textured, toon)``: whether any material has a base texture, or is MToon."""
-    mats = avatar.meta.get("materials") or []
+    mats = (avatar.meta.get("surfaces") or {}).get("materials") or []
     return any(m["texture"] is not None for m in mats), any(m["mtoon"] for m in mats)
 
 
@@ -29,15 +29,16 @@ class Surfaces:
         import moderngl
 
         self.ctx, self.prog = ctx, prog
-        self.materials = avatar.meta.get("materials") or [_PLAIN]
-        draws = avatar.meta.get("draws") or [[0, 0, len(avatar.faces)]]
+        surfaces = avatar.meta.get("surfaces") or {}
+        self.materials = surfaces.get("materials") or [_PLAIN]
+        draws = surfaces.get("draws") or [[0, 0, len(avatar.faces)]]
         last = [d for d in draws if self.materials[d[0]]["alpha"] == "BLEND"]
         self.draws = [d for d in draws if d not in last] + last
         self.binds = (avatar.meta.get("vrm") or {}).get("material_binds") or {}
         self.textures = {}
         if textured:
             self.white = ctx.texture((1, 1), 4, bytes([255, 255, 255, 255]))
-            for k, img in (avatar.meta.get("images") or {}).items():
+            for k, img in (surfaces.get("images") or {}).items():
                 tex = ctx.texture((img.shape[1], img.shape[0]), 4, np.ascontiguousarray(img).tobytes())
                 tex.build_mipmaps()
                 tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)

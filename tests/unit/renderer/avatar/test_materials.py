@@ -105,7 +105,8 @@ def test_the_window_turns_red_when_the_rules_are_broken(big):
 
 def test_the_mtoon_sample_draws_its_textures(big):
     av = load_avatar(need(MTOON))
-    assert [m["texture"]["image"] for m in av.meta["materials"]] == [0, 1, 2] and av.meta["materials"][0]["mtoon"]
+    mats = av.meta["surfaces"]["materials"]
+    assert [m["texture"]["image"] for m in mats] == [0, 1, 2] and mats[0]["mtoon"]
     img = draw(big, av, {})
     grey = img.max(2)
     assert (grey > 230).mean() > 0.05 and (grey < 40).mean() > 0.02      # white cards, black arrows
@@ -114,7 +115,8 @@ def test_the_mtoon_sample_draws_its_textures(big):
 
 
 def _untextured(av):
-    av.meta["materials"] = [{**m, "texture": None} for m in av.meta["materials"]]
+    s = av.meta["surfaces"]
+    s["materials"] = [{**m, "texture": None} for m in s["materials"]]
     return av
 
 
@@ -158,3 +160,10 @@ def test_every_shader_variant_draws_the_textured_samples_alike(big, blend, shadi
             ctx.finish()
             frames.append(read_pixels(fbo, SIZE).astype(int))
         assert (np.abs(frames[0] - frames[1]).max(2) > 30).mean() < 0.002, sample.name
+
+
+def test_other_avatars_keep_their_own_meta_materials(big):
+    av = build()
+    av.meta["materials"] = ["skin", "eyes"]                  # an OBJ pose set's MTL names (objset.py)
+    img = draw(big, av, {"jawOpen": 1.0})
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50
