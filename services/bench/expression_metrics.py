@@ -31,6 +31,12 @@ HOLD_SKIP = 5              # frames at a hold's start left out of its jitter
 PRE_FRAMES = 3             # rest frames before an onset that give the level it starts from
 MIN_SPAN = 0.08            # the mono peer's smallest neutral → peak span (as the wizard's scores)
 SOLVERS = ("mono_raw", "mono_calibrated", "learned", "ratio", "default")
+# The 68-point scheme's regions (dlib/iBUG order); "inner51" is all but the jaw contour, which is a
+# silhouette in the photo that a 2D detector and a fixed mesh vertex place differently.
+# The 3D key of the MediaPipe-refined truth's points against the independent ones (no solve).
+TRUTH_GAP = "refined/independent"
+REGIONS = {"contour": range(0, 17), "brows": range(17, 27), "nose": range(27, 36), "eyes": range(36, 48),
+           "mouth": range(48, 68), "inner51": range(17, 68)}
 
 
 def parse_label(segment: str) -> tuple[str, str, str, str]:
@@ -98,6 +104,7 @@ class Accumulator:
         self.lag = defaultdict(list)              # (solver, shape) -> per onset (None: no response)
         self.short = defaultdict(int)             # (solver, shape) -> onsets timed to their own step
         self.err3d = defaultdict(list)            # (rig, cond) -> per frame median cm
+        self.resid3d = defaultdict(list)          # (rig, cond) -> per frame (68, 3) solved − truth, cm
         self.found = defaultdict(lambda: [0, 0])  # (rig, cond) -> [stereo frames, frames]
         self.conditions: list[str] = []
         self.geometry: list[str] = []             # the 3D error's keys (rig, rig against another truth)
@@ -134,13 +141,18 @@ class Accumulator:
                     self.lag[(solver, s)].append(lag)
                     self.short[(solver, s)] += int(short)
 
-    def add_geometry(self, rig: str, cond: str, err_cm: float | None) -> None:
+    def add_geometry(self, rig: str, cond: str, err_cm: float | None, residual=None) -> None:
+        """One frame's 3D median error; ``residual``: its (68, 3) solved − truth points, cm."""
         if rig not in self.geometry:
             self.geometry.append(rig)
+        if cond not in self.conditions:
+            self.conditions.append(cond)
         self.found[(rig, cond)][1] += 1
         if err_cm is not None and math.isfinite(err_cm):
             self.found[(rig, cond)][0] += 1
             self.err3d[(rig, cond)].append(float(err_cm))
+            if residual is not None:
+                self.resid3d[(rig, cond)].append(residual)
 
     # -- figures ----------------------------------------------------------------------------
     def condition_error(self, solver: str, cond: str) -> float | None:
@@ -160,6 +172,9 @@ class Accumulator:
                 row[f"landmarks3d_median_cm_{rig}"] = r(float(np.median(e))) if e else None
                 f = self.found.get((rig, c))
                 row[f"found_{rig}"] = r(f[0] / f[1], 3) if f and f[1] else None
+                res = self.resid3d.get((rig, c))
+                if res:
+                    row[f"landmarks3d_inner51_median_cm_{rig}"] = r(region_medians(np.stack(res))["inner51"])
             conds[c] = row
         shapes = {}
         for s in self.shapes:
@@ -177,7 +192,53 @@ class Accumulator:
         for rig in rigs:
             e = [x for c in self.conditions for x in self.err3d.get((rig, c), [])]
             geo[rig] = r(float(np.median(e)) if e else None)
-        return {"conditions": conds, "shapes": shapes, "landmarks3d_median_cm": geo}
+        regions, offsets = {}, {}
+        for rig in rigs:
+            res = [x for c in self.conditions for x in self.resid3d.get((rig, c), [])]
+            if res:
+                regions[rig] = {k: r(v) for k, v in region_medians(np.stack(res)).items()}
+            front = [x for c in self.conditions if is_frontal(c) for x in self.resid3d.get((rig, c), [])]
+            if front:
+                offsets[rig] = {k: r(v) for k, v in offset_split(np.stack(front)).items()}
+        return {"conditions": conds, "shapes": shapes, "landmarks3d_median_cm": geo,
+                "landmarks3d_regions_cm": regions, "landmarks3d_frontal_offset_cm": offsets}
+
+
+# -- where the 3D error sits ----------------------------------------------------------------
+def is_frontal(cond: str) -> bool:
+    """A condition whose head is frontal (yaw 0 and the distances)."""
+    return cond == "yaw+0" or cond.startswith("dist")
+
+
+def region_medians(residuals: np.ndarray) -> dict[str, float]:
+    """Per region of :data:`REGIONS` the median over frames of each frame's median point error
+    (the 68-point figure's way), ``residuals`` (frames, 68, 3); ``all68`` the 68-point figure."""
+    d = np.linalg.norm(np.asarray(residuals, float), axis=2)
+    out = {"all68": float(np.median(np.median(d, axis=1)))}
+    for name, idx in REGIONS.items():
+        out[name] = float(np.median(np.median(d[:, list(idx)], axis=1)))
+    return out
+
+
+def offset_split(residuals: np.ndarray) -> dict[str, float]:
+    """How much of the 3D error is a fixed offset per point (a different definition of the point
+    in the two truths, or a bias of the solve) and how much varies frame to frame, over frames
+    of one head pose: per point the norm of its mean residual (``offset``) and the RMS of its
+    residual about that mean (``spread``), each the median over points (all 68 and inner 51);
+    and the 68-/51-point medians with each point's mean offset removed (``*_offset_removed``)."""
+    e = np.asarray(residuals, float)
+    mean = e.mean(axis=0)
+    rest = e - mean
+    off = np.linalg.norm(mean, axis=1)
+    spread = np.sqrt((np.linalg.norm(rest, axis=2) ** 2).mean(axis=0))
+    inner = list(REGIONS["inner51"])
+    before, after = region_medians(e), region_medians(rest)
+    return {"frames": float(len(e)), "offset_median_all68": float(np.median(off)),
+            "spread_median_all68": float(np.median(spread)),
+            "offset_median_inner51": float(np.median(off[inner])),
+            "spread_median_inner51": float(np.median(spread[inner])),
+            "median_all68": before["all68"], "median_inner51": before["inner51"],
+            "median_all68_offset_removed": after["all68"], "median_inner51_offset_removed": after["inner51"]}
 
 
 # -- issue 13's must-show figures ------------------------------------------------------------
@@ -197,12 +258,15 @@ def must_show(results: dict, rig: str = "user") -> dict:
         turned = {c: row.get("default_over_mono_calibrated") for c, row in conds.items()
                   if c.startswith("yaw") and 25 <= abs(float(c[3:])) <= 45}
         vals = [v for v in turned.values() if v is not None]
-        geo = s["landmarks3d_median_cm"]
+        geo, regions = s["landmarks3d_median_cm"], s.get("landmarks3d_regions_cm", {})
         out[scope] = {"yaw0_default": conds.get("yaw+0", {}).get("default"),
                       "turned_default_over_mono_calibrated": turned,
                       "turned_worst_ratio": max(vals) if vals else None,
                       "landmarks3d_median_cm": geo.get(rig),
-                      "landmarks3d_median_cm_independent": geo.get(f"{rig}/independent")}
+                      "landmarks3d_median_cm_independent": geo.get(f"{rig}/independent"),
+                      "landmarks3d_inner51_median_cm": regions.get(rig, {}).get("inner51"),
+                      "landmarks3d_inner51_median_cm_independent": regions.get(f"{rig}/independent", {}).get("inner51"),
+                      "landmarks3d_truth_gap_median_cm": geo.get(TRUTH_GAP)}
     if "tuned" in out and "unseen" in out:
         t, u = out["tuned"], out["unseen"]
         out["unseen_over_tuned"] = {k: round(u[k] / t[k], 3) if u.get(k) is not None and t.get(k) else None
@@ -214,7 +278,8 @@ def must_show_table(by_truth: dict, labels: dict) -> list[str]:
     """Markdown: one row per truth and scope of :func:`must_show` figures, with the issue's bounds."""
     head = ["truth", "photos", f"default at yaw 0 (≤ {MUST['yaw0']})",
             f"worst default ÷ mono cal., 25–45° (≤ {MUST['turned_ratio']})", "per yaw",
-            f"3D median cm (≤ {MUST['landmarks3d_cm']})", "3D median cm, dlib landmarks"]
+            f"3D median cm (≤ {MUST['landmarks3d_cm']})", "3D median cm, dlib landmarks",
+            "inner 51 points, refined / dlib"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for truth, ms in by_truth.items():
         for scope in ("tuned", "unseen"):
@@ -224,12 +289,14 @@ def must_show_table(by_truth: dict, labels: dict) -> list[str]:
             per = ", ".join(f"{c} {_f(v, '{:.2f}')}" for c, v in m["turned_default_over_mono_calibrated"].items())
             out.append(f"| {labels.get(truth, truth)} | {scope} | {_f(m['yaw0_default'])} | "
                        f"{_f(m['turned_worst_ratio'], '{:.2f}')} | {per} | {_f(m['landmarks3d_median_cm'])} | "
-                       f"{_f(m['landmarks3d_median_cm_independent'])} |")
+                       f"{_f(m['landmarks3d_median_cm_independent'])} | "
+                       f"{_f(m.get('landmarks3d_inner51_median_cm'))} / "
+                       f"{_f(m.get('landmarks3d_inner51_median_cm_independent'))} |")
         r = ms.get("unseen_over_tuned")
         if r:
             out.append(f"| {labels.get(truth, truth)} | unseen ÷ tuned (≤ {MUST['unseen_factor']}) | "
                        f"{_f(r['yaw0_default'], '{:.2f}')} | {_f(r['turned_worst_ratio'], '{:.2f}')} | | "
-                       f"{_f(r['landmarks3d_median_cm'], '{:.2f}')} | |")
+                       f"{_f(r['landmarks3d_median_cm'], '{:.2f}')} | | |")
     return out
 
 
@@ -285,6 +352,24 @@ def condition_table(summary: dict, conditions: dict[str, str]) -> list[str]:
         cells = [conditions.get(c, c)] + [_f(row.get(s)) for s in SOLVERS]
         cells.append(_f(row.get("default_over_mono_calibrated"), "{:.2f}"))
         cells += [_f(row.get(f"landmarks3d_median_cm_{rig}")) for rig in rigs]
+        out.append("| " + " | ".join(cells) + " |")
+    return out
+
+
+def region_table(summary: dict) -> list[str]:
+    """Markdown: per 3D key (rig, rig against the independent truth) the median error per region
+    (:data:`REGIONS`), and over the frontal frames the per-point fixed offset against the spread."""
+    regions, offsets = summary.get("landmarks3d_regions_cm", {}), summary.get("landmarks3d_frontal_offset_cm", {})
+    names = ["all68", *REGIONS]
+    head = ["3D truth (rig)", *names, "frontal: offset / spread, 68 (inner 51)",
+            "frontal: 68 (inner 51), each point's mean offset removed"]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for key, reg in regions.items():
+        o = offsets.get(key, {})
+        cells = [key] + [_f(reg.get(n)) for n in names]
+        cells.append(f"{_f(o.get('offset_median_all68'))} / {_f(o.get('spread_median_all68'))} "
+                     f"({_f(o.get('offset_median_inner51'))} / {_f(o.get('spread_median_inner51'))})")
+        cells.append(f"{_f(o.get('median_all68_offset_removed'))} ({_f(o.get('median_inner51_offset_removed'))})")
         out.append("| " + " | ".join(cells) + " |")
     return out
 

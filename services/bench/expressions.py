@@ -35,7 +35,11 @@ FaceKit's shapes, independent of MediaPipe), every figure per set (``results_by_
 MediaPipe-refined head: "MediaPipe-refined truth"); where the truth also carries the independent
 landmarks (``landmarks3d_independent``: dlib's points anchored to the skin; the built-in photos
 ship theirs, any other photo gets dlib's at run time when ``dlib-bin`` is installed)
-the 3D error against them too (``<rig>/independent``). Figures: :mod:`.expression_metrics`.
+the 3D error against them too (``<rig>/independent``), and how far the two truths' points are
+apart with no solve in it (``refined/independent``). Each 3D figure also per region of the 68
+points and over the inner 51 (``landmarks3d_regions_cm``), and over the frontal frames split into
+each point's fixed offset and its spread (``landmarks3d_frontal_offset_cm``). Figures:
+:mod:`.expression_metrics`.
 """
 from __future__ import annotations
 
@@ -131,6 +135,7 @@ class Take:
         self.records: dict[str, list] = {}
         self.stereo: dict[str, list[bool]] = {}
         self.err3d: dict[str, list] = {}          # rig, or "rig/independent" against the independent truth
+        self.resid3d: dict[str, list] = {}        # the same keys: per frame (68, 3) solved − truth, cm
 
     def truth_arrays(self, name: str) -> dict[str, np.ndarray]:
         return {s: np.asarray(v, float) for s, v in self.truth[name].items()}
@@ -163,7 +168,7 @@ def run_take(photo, scr, rigs: dict, effects: str, fps: float = 30.0, frames: in
     lead = next(iter(pipes.values()))
     take = Take()
     for n in rigs:
-        take.records[n], take.stereo[n], take.err3d[n] = [], [], []
+        take.records[n], take.stereo[n], take.err3d[n], take.resid3d[n] = [], [], [], []
     n_frames = frames if frames is not None else int(round(scr.duration * fps))
     try:
         for i in range(n_frames):
@@ -180,15 +185,20 @@ def run_take(photo, scr, rigs: dict, effects: str, fps: float = 30.0, frames: in
             truth68 = np.asarray(f.truth["landmarks3d"], float)
             ind = f.truth.get("landmarks3d_independent")
             ind68 = None if ind is None else np.asarray(ind, float)
+            if ind68 is not None:         # how far apart the two truths' points are, no solve in it
+                d = (truth68 - ind68).astype(np.float32)
+                take.resid3d.setdefault(M.TRUTH_GAP, []).append(d)
+                take.err3d.setdefault(M.TRUTH_GAP, []).append(_median_error(d))
             for n, pipe in pipes.items():
                 res = pipe.solve_tracked(rl, rr, t)
                 both = bool(res.ok and not res.mono)
                 take.records[n].append((dict(res.distances), dict(res.scores)) if res.ok else None)
                 take.stereo[n].append(both)
-                take.err3d[n].append(_median_error(res.points68, truth68) if both else None)
-                if ind68 is not None:
-                    take.err3d.setdefault(f"{n}/independent", []).append(
-                        _median_error(res.points68, ind68) if both else None)
+                for key, t68 in ((n, truth68), (f"{n}/independent", ind68)):
+                    if t68 is not None:
+                        d = (np.asarray(res.points68, float) - t68).astype(np.float32) if both else None
+                        take.resid3d.setdefault(key, []).append(d)
+                        take.err3d.setdefault(key, []).append(None if d is None else _median_error(d))
     finally:
         for p in pipes.values():
             p.close()
@@ -199,8 +209,8 @@ def run_take(photo, scr, rigs: dict, effects: str, fps: float = 30.0, frames: in
     return take
 
 
-def _median_error(points68: np.ndarray, truth68: np.ndarray) -> float:
-    return float(np.median(np.linalg.norm(points68 - truth68, axis=1)))
+def _median_error(residual68: np.ndarray) -> float:
+    return float(np.median(np.linalg.norm(residual68, axis=1)))
 
 
 # -- the solvers ----------------------------------------------------------------------------
@@ -307,11 +317,11 @@ def measure(photos: list[tuple[str, str | None, bool]], rig_names=("exact", "use
                 for scope in scopes:
                     a = acc.setdefault((scope, rig), M.Accumulator())
                     a.add_take(take.labels, take.truth_arrays(TRUTH_NAME), solved[rig], weights)
-                    for r2 in [k for k in take.err3d if k.split("/")[0] in rigs]:
-                        for seg, e in zip(take.labels, take.err3d[r2]):
+                    for r2 in [k for k in take.err3d if k.split("/")[0] in rigs or k == M.TRUTH_GAP]:
+                        for seg, e, d in zip(take.labels, take.err3d[r2], take.resid3d[r2]):
                             kind, cond, _, _ = M.parse_label(seg)
                             if kind == "test":
-                                a.add_geometry(r2, cond, e)
+                                a.add_geometry(r2, cond, e, d)
             photos_out[name] = {"tuned": tuned, "frames": len(take.labels), "seconds": round(time.perf_counter() - t1, 1),
                                 "independent_landmarks": any(k.endswith("/independent") for k in take.err3d)}
             _log(f"{name} ({shp} shapes): {len(take.labels)} frames in {time.perf_counter() - t1:.0f} s")
@@ -353,6 +363,10 @@ def report(out: dict) -> list[str]:
             lines += ["Per shape, MAE / jitter (std on held frames) / lag (frames, median):", ""]
             lines += M.shape_table(s) + [""]
             lines += ["3D landmark median: " + ", ".join(f"{r} {v} cm" for r, v in s["landmarks3d_median_cm"].items()), ""]
+            if s.get("landmarks3d_regions_cm"):
+                lines += ["3D landmark median per region of the 68 points (cm; '/independent': against the "
+                          f"dlib-anchored landmarks; '{M.TRUTH_GAP}': the two truths' points, no solve in it):", ""]
+                lines += M.region_table(s) + [""]
     if out.get("must_show"):
         lines += ["## Issue 13's must-show figures, per truth (solved through the user calibration)", ""]
         lines += M.must_show_table(out["must_show"], out.get("shape_sources", {})) + [""]

@@ -110,6 +110,9 @@ def test_the_machinery_on_a_tiny_take():
                 assert row[solver] is not None and 0 <= row[solver] < 1, (key, solver, row)
         assert set(s["shapes"]["jawOpen"]) == set(M.SOLVERS)
         assert 0 < s["landmarks3d_median_cm"]["exact"] < 1.0 and 0 < s["landmarks3d_median_cm"]["user"] < 1.5
+        regions = s["landmarks3d_regions_cm"]
+        assert regions["user"]["all68"] == pytest.approx(s["landmarks3d_median_cm"]["user"], abs=1e-3)
+        assert M.TRUTH_GAP in regions and s["landmarks3d_frontal_offset_cm"]["user/independent"]["frames"] > 0
     mono = out["calibrations"]["astronaut"]["mono_peer"]
     assert mono["jawOpen"][1] > mono["jawOpen"][0]
     text = "\n".join(E.report(out))
@@ -136,6 +139,7 @@ def test_must_show_takes_the_turned_yaws_and_the_unseen_ratio():
     assert ms["unseen_over_tuned"]["turned_worst_ratio"] == round(0.9 / 0.79, 3)
     table = M.must_show_table({"ict": ms}, {"ict": "ICT shapes"})
     assert len(table) == 5 and "ICT shapes" in table[2]
+    assert ms["tuned"]["landmarks3d_inner51_median_cm_independent"] is None     # no regions in these summaries
 
 
 @needs_model
@@ -146,3 +150,47 @@ def test_twente_disagreement_of_the_two_pairs_and_the_two_cameras():
     for key in ("mono_left_vs_middle", "learned_lm_vs_mr", "ratio_lm_vs_mr", "default_lm_vs_mr"):
         assert 0 <= out[key]["mean"] < 0.5 and set(out[key]["shapes"]) == set(M.SCORED)
     assert out["moments"] == ["smile", "neutral_a", "tongue_left", "tongue_out"]
+
+
+def _residuals(frames=200, seed=1):
+    """Synthetic (frames, 68, 3) solved − truth: the jaw contour 1 cm off along x, the inner 51
+    points a fixed 0.3 cm off along y (the mouth 0.6 cm), and 0.05 cm of noise on every axis."""
+    rng = np.random.default_rng(seed)
+    fixed = np.zeros((68, 3))
+    fixed[0:17, 0] = 1.0
+    fixed[17:68, 1] = 0.3
+    fixed[48:68, 1] = 0.6
+    return fixed + rng.normal(0, 0.05, (frames, 68, 3))
+
+
+def test_region_medians_split_the_68_points():
+    r = M.region_medians(_residuals())
+    assert r["contour"] == pytest.approx(1.0, abs=0.02)
+    assert r["mouth"] == pytest.approx(0.6, abs=0.02)
+    for k in ("brows", "nose", "eyes"):
+        assert r[k] == pytest.approx(0.3, abs=0.02), k
+    assert 0.3 < r["inner51"] < 0.6 and r["all68"] > r["inner51"]
+    assert set(r) == {"all68", *M.REGIONS}
+
+
+def test_offset_split_separates_the_fixed_part_from_the_spread():
+    o = M.offset_split(_residuals())
+    assert o["offset_median_inner51"] == pytest.approx(0.3, abs=0.02)
+    # the spread of a point: 0.05 cm per axis, sqrt(3)·0.05 as a 3D RMS
+    assert o["spread_median_all68"] == pytest.approx(0.05 * np.sqrt(3), abs=0.01)
+    assert o["median_all68_offset_removed"] < 0.1 < o["median_all68"]
+    assert o["median_inner51_offset_removed"] < 0.1 < o["median_inner51"]
+
+
+def test_summary_reports_regions_and_the_frontal_offset_only_from_frontal_frames():
+    acc = M.Accumulator(shapes=("jawOpen",))
+    front, turned = _residuals(60, seed=2), _residuals(60, seed=3) + np.array([0.0, 0.0, 2.0])
+    for cond, res in (("yaw+0", front), ("yaw+30", turned)):
+        for d in res:
+            acc.add_geometry("user/independent", cond, M.region_medians(d[None])["all68"], d)
+    s = acc.summary(solvers=())
+    assert s["landmarks3d_regions_cm"]["user/independent"]["contour"] > 1.0      # the turned frames count
+    assert s["landmarks3d_frontal_offset_cm"]["user/independent"]["frames"] == 60
+    assert s["landmarks3d_frontal_offset_cm"]["user/independent"]["offset_median_inner51"] == pytest.approx(0.3, abs=0.03)
+    assert s["conditions"]["yaw+30"]["landmarks3d_inner51_median_cm_user/independent"] > 1.9
+    assert "| user/independent |" in "\n".join(M.region_table(s))
