@@ -259,7 +259,9 @@ def run_phase(fps: float, seconds: float, warmup: float, source: str | None, siz
                "slowest_stage": max(((k, v["p50"] or 0) for k, v in stages.items() if k not in ("track", "preview")),
                                     key=lambda kv: kv[1], default=(None, 0))[0],
                "source": (after.get("calibration") or {}).get("source"),
-               "tracker": (after.get("tracker") or {}).get("kind", tracker)}
+               "tracker": (after.get("tracker") or {}).get("kind", tracker),
+               "tracker_runtime": {side: {"runtime": t.get("runtime"), "measured_cpu_ms": t.get("runtime_cpu_ms")}
+                                   for side, t in ((after.get("tracking") or {}).get("trackers") or {}).items()}}
         per_pair = {name: round(1000 * (cpu1[name] - cpu0[name]) / n, 2) if n and cpu0[name] is not None
                     and cpu1[name] is not None else None for name in cpu0}
         per_pair["all"] = round(sum(v for k, v in per_pair.items() if v is not None and k != "audience"), 2)

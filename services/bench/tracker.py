@@ -47,8 +47,8 @@ def add_arguments(p) -> None:
     p.add_argument("--source", help="a video, a folder of videos or of images, 'performer' or 'astronaut' "
                                     "(default: ../shared/data/videos if present, else the performer)")
     p.add_argument("--frames", type=int, default=300, help="frames per video at most (default 300)")
-    p.add_argument("--backend", default="auto", help="fast tracker's runtime: auto (the product's default: the mesh "
-                   "network on the faster of litert and an installed openvino), litert, openvino or openvino-bf16")
+    p.add_argument("--backend", default="litert", help="fast tracker's runtime: litert (the default), auto (the mesh "
+                   "network on the cheaper of litert and an installed openvino), openvino or openvino-bf16")
     p.add_argument("--precision",
                    help="fast tracker's network precisions, comma-separated, each run side by side against the "
                         f"same stock run: {', '.join(PRECISIONS)} (default {','.join(BENCH_PRECISIONS)} on litert, "

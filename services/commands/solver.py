@@ -16,6 +16,9 @@ def register(sub) -> None:
     s.add_argument("--tracker", choices=trackers.KINDS,
                    help=f"face tracker: fast (the model's own networks on LiteRT) or mediapipe (the stock graph; "
                         f"default {trackers.DEFAULT})")
+    s.add_argument("--tracker-runtime", dest="tracker_runtime", choices=("auto", "litert", "openvino"),
+                   help="the fast tracker's mesh network: litert (default), openvino (the optional extra) or auto "
+                        "(OpenVINO where installed and measured cheaper at start); or EZ3D_TRACKER_RUNTIME")
     s.add_argument("--calib", help="stereo calibration file")
     s.set_defaults(func=run)
 

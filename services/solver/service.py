@@ -55,7 +55,7 @@ log = logging.getLogger("ez3d.solver")
 
 def tracker_factory_of(settings: SolverSettings):
     """``name -> tracker`` of the kind the settings name (:mod:`.trackers`)."""
-    return lambda name: trackers.make(settings.tracker, settings.tracker_model, name)
+    return lambda name: trackers.make(settings.tracker, settings.tracker_model, name, settings.tracker_runtime)
 
 
 class SolverService:

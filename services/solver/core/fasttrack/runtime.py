@@ -7,11 +7,17 @@ They are read into memory once; nothing is ever downloaded.
 
 Backends: **LiteRT** (``ai-edge-litert``, XNNPACK, one thread), a dependency. **OpenVINO**
 (``backend="openvino"``, fp32; its CPU plugin reads the ``.tflite`` itself) is an optional extra
-(``pip install -e '.[openvino]'``). The default, ``"auto"`` (:func:`fastest_backend`), runs the
-mesh network on OpenVINO only where it is installed and, timed on both, interleaved, once per
-process, takes at most :data:`AUTO_MARGIN` of LiteRT's CPU time; the detector and the int8
-blendshape network stay on LiteRT. OpenVINO's lead is largest on CPUs without AVX-512 (the 2-core
-AMD EPYC of issue 12: 10.0 against 12.9 ms).
+(``pip install -e '.[openvino]'``). ``"auto"`` (:func:`fastest_backend`; the solver's
+``--tracker-runtime auto``) runs the mesh network on OpenVINO only where it is installed and,
+timed on both, interleaved, once per process, takes at most :data:`AUTO_MARGIN` of LiteRT's CPU
+time; the detector and the int8 blendshape network stay on LiteRT. OpenVINO's lead is largest on
+CPUs without AVX-512 (the 2-core AMD EPYC of issue 12: 10.0 against 12.9 ms). LiteRT stays the
+default: in the whole show here (``ez3d bench solver --fps 30,60``, the runtimes alternated, load
+≈ 4.5, 2026-12-16) OpenVINO took 1.4–2.2 ms less solver CPU a pair (17.2–18.3 against 19.4–19.6)
+and gave 10 % more pairs at 60 fps (43.6–44.8 against 39.5–40.0), but its latency was worse at
+30 fps (p99 47.7–55.1 against 31.9–37.8 ms; a view's wall time runs above its CPU time when the
+cores are contended, ``ez3d bench tracker``: 9.2 against 6.0 ms), and the show's latency bound
+comes first.
 
 Measured side by side on this project's 2-core Intel Xeon (KVM; AVX-512, AMX), one thread each,
 CPU time per run, median of 300 interleaved runs of the landmark network (256×256): LiteRT 5.2 ms,
@@ -60,6 +66,7 @@ pixels one level off the stock crop).
 """
 from __future__ import annotations
 
+import threading
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -189,6 +196,7 @@ def open_network(content: bytes, backend: str = "litert", num_threads: int = 1):
 
 
 _FASTEST: dict[int, tuple[str, dict[str, float]]] = {}
+_MEASURING = threading.Lock()   # the solver builds both views' trackers at once: one measures
 
 
 def choose(cpu_ms: dict[str, float], margin: float = AUTO_MARGIN) -> str:
@@ -202,7 +210,13 @@ def choose(cpu_ms: dict[str, float], margin: float = AUTO_MARGIN) -> str:
 
 def fastest_backend(content: bytes, runs: int = AUTO_RUNS) -> tuple[str, dict[str, float]]:
     """(backend, median CPU ms of one run on each) for network ``content``, measured once per
-    process: LiteRT alone when OpenVINO is not installed (or fails to load the network)."""
+    process (threads that ask meanwhile wait for it): LiteRT alone when OpenVINO is not installed
+    (or fails to load the network)."""
+    with _MEASURING:
+        return _fastest(content, runs)
+
+
+def _fastest(content: bytes, runs: int) -> tuple[str, dict[str, float]]:
     key = hash(content)
     if key in _FASTEST:
         return _FASTEST[key]

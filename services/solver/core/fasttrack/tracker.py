@@ -75,8 +75,8 @@ class FastTracker(FaceTracker):
     """One camera's tracker on the ``.task``'s own networks (LiteRT by default).
 
     Parameters as :class:`ez3d.solver.core.tracking.FaceTracker`, plus ``blendshapes`` (True, False or
-    a set of names), ``backend`` (``"auto"``: the mesh network on the faster of LiteRT and an
-    installed OpenVINO, the rest on LiteRT (:func:`.runtime.fastest_backend`); ``"litert"``; or
+    a set of names), ``backend`` (``"litert"``; ``"auto"``: the mesh network on the cheaper of
+    LiteRT and an installed OpenVINO, the rest on LiteRT (:func:`.runtime.fastest_backend`); or
     ``"openvino"`` / ``"openvino-bf16"`` for all three networks, with ``precision="float"`` only)
     and ``precision`` (one of ``runtime.PRECISIONS``; None: :data:`DEFAULT_PRECISION` on LiteRT,
     ``"float"`` on OpenVINO).
@@ -89,7 +89,7 @@ class FastTracker(FaceTracker):
 
     def __init__(self, model=None, name: str = "cam", min_confidence: float = 0.5,
                  min_quality: float = 0.5, reinit_after: int = 15, blendshapes=True,
-                 backend: str = runtime.AUTO, precision: str | None = None):
+                 backend: str = "litert", precision: str | None = None):
         self._start(model, name, min_quality, reinit_after)
         self.min_confidence = min_confidence
         files = runtime.read_task(self.model_path)

@@ -230,3 +230,19 @@ def test_a_roi_hint_replaces_the_detector_when_there_is_no_track():
     for useless in (np.full((478, 2), np.nan), "nonsense", np.zeros((5, 3)), [[1, 2], [3]]):
         with _fast() as t:
             assert t.predict(img, 0.0, roi_hint=useless).ok and t.detections == 1, useless
+
+
+@needs_model
+def test_the_solver_setting_picks_the_mesh_runtime():
+    from ez3d.shared import settings as S
+    from ez3d.solver.core import trackers
+    from ez3d.solver.core.fasttrack import runtime
+
+    assert S.SolverSettings().tracker_runtime == "litert"                 # the default, BENCHMARKS.md
+    with trackers.make("fast", name="l", runtime="litert") as t:
+        assert t.status()["runtime"] == "litert" and t.backend_cpu_ms == {}
+    with trackers.make("fast", name="a", runtime="auto") as t:            # measured: the cheaper one
+        chosen, cpu = runtime.fastest_backend(runtime.read_task(t.model_path).landmarks)
+        assert t.status()["runtime"] == chosen and t.status()["runtime_cpu_ms"] == cpu
+    with pytest.raises(ValueError):
+        trackers.make("fast", name="x", runtime="nonsense")
