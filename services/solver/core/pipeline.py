@@ -39,8 +39,7 @@ from ez3d.shared.names import ARKIT_52
 from ez3d.solver.expression.auto import AutoCalibrator
 from ez3d.solver.expression.table import ExpressionCalibration
 
-from . import headpose, landmarks68, rules, score_fusion, triangulation, visibility
-from . import tongue
+from . import headpose, landmarks68, rules, score_fusion, tongue, triangulation, visibility
 from .filters import FilterBank
 from .modes import SolverModes
 from .tracking import TrackResult

@@ -5,8 +5,9 @@ Fusion: each view's score counts with weight ``quality/10 × frontal`` (a view t
 turned away or poorly knows less; the pipeline gives :func:`frontality` of the face's yaw in each
 view from the stereo head pose, sharp enough that the more frontal view leads), and a sided shape
 (``…Left``/``…Right``) also with how well that view sees *that* half of the face: the half turned
-away from a camera is foreshortened and partly hidden by the nose. MediaPipe's names are the performer's sides (checked: its ``mouthSmileLeft``
-follows the performer's left mouth corner), as ARKit's are.
+away from a camera is foreshortened and partly hidden by the nose. MediaPipe's names are the
+performer's sides (checked: its ``mouthSmileLeft`` follows the performer's left mouth corner), as
+ARKit's are.
 
 Normalisation: the performer's calibrated score at neutral maps to 0 and at the pose's peak to 1
 (clipped). The tracker's raw scores are often far from that: a resting face may score 0.5 on
