@@ -18,6 +18,9 @@ from . import topology as T
 
 LASH = {"width_cm": 0.08, "shadow_cm": 0.09, "darkness": 0.85, "shade": 0.2, "mask_up": 0.8, "mask_down": 0.25,
         "mask_side": 0.2, "fade": 0.1}
+# What the closed lid's inpainting may draw from: ring pixels within these fractions of the
+# ring's median luminance (darker: a frame or lashes; brighter: a glint) count as skin.
+SKIN_SOURCE = {"dark": 0.6, "bright": 1.5}
 
 
 def _px(model, pts: np.ndarray) -> np.ndarray:
@@ -53,6 +56,28 @@ def _line_coverage(line: np.ndarray, shape, width_px: float, k: int = 8) -> np.n
     return cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA)
 
 
+def _skin_source(crop: np.ndarray, mask: np.ndarray, r: int) -> np.ndarray:
+    """``crop`` with what the inpainting would draw from but is not skin replaced by the skin's
+    colour: the ring of pixels just outside ``mask`` that are far darker or brighter than its
+    median (a spectacle frame, lashes, a lens glint). Without this a frame resting on the lid
+    fold is smeared down over the closed lid, which then reads as a dark open eye."""
+    src = np.ascontiguousarray(crop).copy()
+    ring = (cv2.dilate(mask, np.ones((2 * r + 3, 2 * r + 3), np.uint8)) > 0) & (mask == 0)
+    if ring.sum() < 8:
+        return src
+    c = src[ring].astype(np.float32)
+    lum = c @ np.float32([0.299, 0.587, 0.114])
+    med = float(np.median(lum))
+    skin = (lum >= SKIN_SOURCE["dark"] * med) & (lum <= SKIN_SOURCE["bright"] * med)
+    if skin.sum() < 8:
+        return src
+    colour = np.median(c[skin], axis=0)
+    ys, xs = np.nonzero(ring)
+    bad = ~skin
+    src[ys[bad], xs[bad]] = np.clip(colour, 0, 255).astype(src.dtype)
+    return src
+
+
 def closed_texture(model, closed_face: np.ndarray) -> np.ndarray:
     """The padded photo with both eyes closed (same size as ``model.texture``).
 
@@ -82,7 +107,7 @@ def closed_texture(model, closed_face: np.ndarray) -> np.ndarray:
         mask = np.zeros(crop.shape[:2], np.uint8)
         cv2.fillPoly(mask, [poly - [x0, y0]], 255)
         r = max(2, int(round(0.25 * h_eye / s)))
-        filled = cv2.inpaint(np.ascontiguousarray(crop), mask, r, cv2.INPAINT_TELEA)
+        filled = cv2.inpaint(_skin_source(crop, mask, r), mask, r, cv2.INPAINT_TELEA)
         filled = cv2.GaussianBlur(filled, (0, 0), 0.6) * (mask[..., None] > 0) + filled * (mask[..., None] == 0)
         crop = filled.astype(np.float32)
         # lid convexity: a soft highlight where the closed lid lies over the cornea (centred on
