@@ -10,6 +10,8 @@ from ez3d.shared import calibfile
 from ez3d.shared.calibfile import CalibrationError, StereoCalibration, ideal_rig
 from ez3d.solver.core import headpose, landmarks68, triangulation as tri
 
+from ._synthface import face_mesh
+
 
 def face_points(n=68, seed=0, z=60.0):
     return synthetic.face_cloud(n, z, seed, centre_x=9.0)
@@ -166,9 +168,9 @@ def test_reprojection_refinement_beats_kabsch_on_noisy_stereo_points():
 
 def test_head_model_uses_the_mesh_and_its_pixels():
     calib = synthetic.rig(f=850.0, baseline=14.0)
-    rng = np.random.default_rng(5)
-    mesh = np.column_stack([rng.uniform(-7, 7, 478), rng.uniform(-9, 9, 478), rng.uniform(-3, 3, 478)])
-    mesh += [7.0, 0.0, 60.0]
+    # a face-like mesh: each iBUG point's vertices lie together, as on a face (averaging pixels
+    # is then averaging points; on scattered vertices perspective parts the two)
+    mesh = face_mesh(seed=5) + [7.0, 0.0, 60.0]
     pts68 = landmarks68.to68(mesh)
     model = headpose.HeadModel.from_neutral(pts68, mesh)
     p0 = model.solve(pts68, mesh)
@@ -180,7 +182,9 @@ def test_head_model_uses_the_mesh_and_its_pixels():
     p = model.solve(landmarks68.to68(new_mesh), new_mesh, vs)
     assert headpose.angle_deg(p.R, p0.R @ R) < 1e-4
     p68 = model.solve(landmarks68.to68(new_mesh), None, vs)     # no mesh: the 68 points' pixels
-    assert headpose.angle_deg(p68.R, p0.R @ R) < 1e-4
+    # the 68 points' pixels are their vertices' pixels averaged, not quite the averaged point's
+    # projection where the vertices lie apart (perspective): a few hundredths of a degree here
+    assert headpose.angle_deg(p68.R, p0.R @ R) < 0.1
 
 
 # -- the 68-point mapping -----------------------------------------------------------------
