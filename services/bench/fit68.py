@@ -245,6 +245,11 @@ def _teacher_row(M, samples, ref="dlib"):
 def run_teacher(args) -> int:
     from ez3d.solver.core.landmarks68 import WEIGHTS, mapping_matrix
 
+    from ez3d.capture.performer.anchors import have_detector
+
+    if not have_detector():
+        sys.exit("--teacher dlib needs dlib-bin and face-recognition-models "
+                 "(.venv/bin/pip install dlib-bin face-recognition-models)")
     samples = teacher_samples()
     train = [s for s in samples if s["src"] in TEACHER_TRAIN]
     if not train:
