@@ -71,10 +71,8 @@ def _skin_source(crop: np.ndarray, mask: np.ndarray, r: int) -> np.ndarray:
     skin = (lum >= SKIN_SOURCE["dark"] * med) & (lum <= SKIN_SOURCE["bright"] * med)
     if skin.sum() < 8:
         return src
-    colour = np.median(c[skin], axis=0)
-    ys, xs = np.nonzero(ring)
-    bad = ~skin
-    src[ys[bad], xs[bad]] = np.clip(colour, 0, 255).astype(src.dtype)
+    c[~skin] = np.median(c[skin], axis=0)
+    src[ring] = np.clip(c, 0, 255).astype(src.dtype)
     return src
 
 
